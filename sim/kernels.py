@@ -1,0 +1,259 @@
+"""Numba kernels of the direct method: O(N) work per failing fiber.
+
+Conventions shared by every kernel here
+---------------------------------------
+* Sites are numbered ``i = y*L + x``; arrays of site values are 1-D of length N = L*L.
+* ``ktab`` is the kernel table of :func:`kernel_table`: ``ktab[dy, k]`` is K(r) = r^-gamma
+  for the minimum-image displacement (dy, k mod L), K(0) = 0, with every row written twice
+  over (length 2L). The kernel row seen from a fiber at column ``xj`` is then the contiguous
+  slice ``ktab[dy, L - xj : 2L - xj]``: no modulo, no power and no square root in any inner loop.
+* Loads are kept as *margins* against a running drive offset ``D``: fiber i carries the load
+  sigma_i = th_i - margin_i + D, so the quasi-static drive (add delta to every intact fiber) is
+  ``D += delta`` in O(1), and fiber i is over its threshold when ``margin_i <= D``. A broken
+  fiber has margin +inf, which absorbs every later update without a branch.
+
+The kernels do not use fastmath: summation order is fixed in the source, so a realization is
+bit-for-bit identical on every IEEE-754 machine, whatever its vector width.
+"""
+import numpy as np
+from numba import njit
+
+_LANES = 8  # independent partial sums per row: ILP for the reduction, fixed order for rounding
+
+
+@njit(cache=True, nogil=True)
+def _intact_sum(ktab, intact, L, yj, xj):
+    """Z_j^-1 of the paper: sum over intact fibers k of K(r_kj), in a fixed summation order.
+
+    Each row is summed in eight lanes and the row totals are added in row order, so the
+    rounding error is bounded by about (L/8 + L) ulp: 1e-13 relative at L = 257.
+    """
+    off = L - xj
+    total = 0.0
+    for y in range(L):
+        dy = y - yj
+        if dy < 0:
+            dy += L
+        row = ktab[dy, off:off + L]
+        w = intact[y * L:(y + 1) * L]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        a4 = 0.0
+        a5 = 0.0
+        a6 = 0.0
+        a7 = 0.0
+        x = 0
+        while x + _LANES <= L:
+            a0 += row[x] * w[x]
+            a1 += row[x + 1] * w[x + 1]
+            a2 += row[x + 2] * w[x + 2]
+            a3 += row[x + 3] * w[x + 3]
+            a4 += row[x + 4] * w[x + 4]
+            a5 += row[x + 5] * w[x + 5]
+            a6 += row[x + 6] * w[x + 6]
+            a7 += row[x + 7] * w[x + 7]
+            x += _LANES
+        tail = 0.0
+        while x < L:
+            tail += row[x] * w[x]
+            x += 1
+        total += (((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))) + tail
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _intact_sum_compensated(ktab, intact, L, yj, xj):
+    """The same sum as :func:`_intact_sum`, Neumaier-compensated: exact to about 1 ulp.
+
+    Slower; the reference the fast sum is tested against.
+    """
+    off = L - xj
+    s = 0.0
+    comp = 0.0
+    for y in range(L):
+        dy = y - yj
+        if dy < 0:
+            dy += L
+        for x in range(L):
+            if intact[y * L + x]:
+                v = ktab[dy, off + x]
+                t = s + v
+                if abs(s) >= abs(v):
+                    comp += (s - t) + v
+                else:
+                    comp += (v - t) + s
+                s = t
+    return s + comp
+
+
+@njit(cache=True, nogil=True)
+def _transfer(ktab, margin, L, yj, xj, c):
+    """Give every fiber i the load c*K(r_ij) (margin_i -= c*K). Broken fibers stay at +inf."""
+    off = L - xj
+    for y in range(L):
+        dy = y - yj
+        if dy < 0:
+            dy += L
+        row = ktab[dy, off:off + L]
+        m = margin[y * L:(y + 1) * L]
+        for x in range(L):
+            m[x] -= c * row[x]
+
+
+@njit(cache=True, nogil=True)
+def _row_minima(margin, L, rowmin):
+    """rowmin[y] = min over the row y of the margins (+inf for a row with no intact fiber)."""
+    for y in range(L):
+        m = margin[y * L:(y + 1) * L]
+        b0 = np.inf
+        b1 = np.inf
+        b2 = np.inf
+        b3 = np.inf
+        x = 0
+        while x + 4 <= L:
+            b0 = min(b0, m[x])
+            b1 = min(b1, m[x + 1])
+            b2 = min(b2, m[x + 2])
+            b3 = min(b3, m[x + 3])
+            x += 4
+        while x < L:
+            b0 = min(b0, m[x])
+            x += 1
+        rowmin[y] = min(min(b0, b1), min(b2, b3))
+
+
+@njit(cache=True, nogil=True)
+def _collect_over(margin, L, rowmin, level, out):
+    """Write into ``out`` every site with margin <= level (only rows whose minimum allows it).
+
+    Returns how many were written, in site order.
+    """
+    n = 0
+    for y in range(L):
+        if rowmin[y] <= level:
+            base = y * L
+            for x in range(L):
+                if margin[base + x] <= level:
+                    out[n] = base + x
+                    n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def run_direct(ktab, thresholds, L, check, compensated):
+    """Simulate one realization to global failure by the direct method (SPEC, exactly).
+
+    Parameters
+    ----------
+    ktab : float64[L, 2L]
+        Kernel table from :func:`kernel_table`.
+    thresholds : float64[N]
+        sigma_th,i in site order.
+    L : int
+        Linear size.
+    check : bool
+        Also measure, after every parallel step, the total load carried by the intact fibers
+        against F (load conservation); costs O(N) per step.
+    compensated : bool
+        Compute every intact sum with compensated summation (for tests of the fast sum).
+
+    Returns
+    -------
+    sizes, lifetimes : int64[n]
+        Every avalanche in order, the catastrophic one last.
+    stress : float64[n]
+        F/N at the drive that triggered each avalanche.
+    order : int64[N]
+        Sites in the order they failed (within a step, in site order).
+    start : int64[n]
+        Number of fibers broken when each avalanche started.
+    max_load_error : float
+        With ``check``: the largest |sum of intact loads - F| / F seen after any step; else 0.
+    """
+    N = L * L
+    margin = thresholds.copy()
+    intact = np.ones(N, dtype=np.uint8)
+    rowmin = np.empty(L, dtype=np.float64)
+    failing = np.empty(N, dtype=np.int64)
+    loads = np.empty(N, dtype=np.float64)
+    z = np.empty(N, dtype=np.float64)
+    order = np.empty(N, dtype=np.int64)
+    sizes = np.empty(N, dtype=np.int64)
+    lifetimes = np.empty(N, dtype=np.int64)
+    stress = np.empty(N, dtype=np.float64)
+    start = np.empty(N, dtype=np.int64)
+
+    D = 0.0          # drive offset: total external load added per intact fiber
+    F = 0.0          # total load carried by the intact fibers
+    n_intact = N
+    n_broken = 0
+    n_aval = 0
+    max_err = 0.0
+    _row_minima(margin, L, rowmin)
+    while n_intact > 0:
+        # Quasi-static drive: raise every intact fiber to the weakest one's threshold.
+        level = rowmin.min()
+        F += (level - D) * n_intact
+        D = level
+        stress[n_aval] = F / N
+        start[n_aval] = n_broken
+        n_fail = _collect_over(margin, L, rowmin, D, failing)
+        size = 0
+        steps = 0
+        while n_fail > 0:
+            steps += 1
+            size += n_fail
+            # Remove every fiber of this step before any load moves (SPEC: I is the set
+            # of intact fibers after the step's failures).
+            for a in range(n_fail):
+                j = failing[a]
+                loads[a] = thresholds[j] - margin[j] + D
+                margin[j] = np.inf
+                intact[j] = 0
+                order[n_broken] = j
+                n_broken += 1
+            n_intact -= n_fail
+            if n_intact == 0:
+                break
+            for a in range(n_fail):
+                j = failing[a]
+                if compensated:
+                    z[a] = _intact_sum_compensated(ktab, intact, L, j // L, j % L)
+                else:
+                    z[a] = _intact_sum(ktab, intact, L, j // L, j % L)
+            for a in range(n_fail):
+                j = failing[a]
+                _transfer(ktab, margin, L, j // L, j % L, loads[a] / z[a])
+            _row_minima(margin, L, rowmin)
+            if check:
+                total = 0.0
+                for i in range(N):
+                    if intact[i]:
+                        total += thresholds[i] - margin[i] + D
+                err = abs(total - F) / F if F > 0.0 else abs(total)
+                max_err = max(max_err, err)
+            n_fail = _collect_over(margin, L, rowmin, D, failing)
+        sizes[n_aval] = size
+        lifetimes[n_aval] = steps
+        n_aval += 1
+    return (sizes[:n_aval].copy(), lifetimes[:n_aval].copy(), stress[:n_aval].copy(),
+            order, start[:n_aval].copy(), max_err)
+
+
+def kernel_table(L, gamma):
+    """The table ``ktab[dy, k] = K(r)`` with r the minimum-image distance of (dy, k mod L).
+
+    Shape (L, 2L), float64, read-only; K(r) = r**-gamma for r > 0 and K(0) = 0, so a fiber
+    never sends load to itself. Built once per (L, gamma), with numpy's correctly rounded
+    ``sqrt`` and ``power``.
+    """
+    d = np.arange(L)
+    d = np.minimum(d, L - d).astype(np.float64)
+    r = np.sqrt(d[:, None] ** 2 + d[None, :] ** 2)
+    with np.errstate(divide="ignore"):
+        k = np.where(r > 0.0, np.power(r, -float(gamma)), 0.0)
+    table = np.ascontiguousarray(np.concatenate([k, k], axis=1))
+    table.setflags(write=False)
+    return table

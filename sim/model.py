@@ -1,0 +1,212 @@
+"""The public face of the simulator: input validation, thresholds and the result dataclass."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from .clusters import label_clusters
+from .kernels import kernel_table, run_direct
+
+# Smallest kernel value we let the table hold: below it r**-gamma is subnormal or zero, and
+# a fiber could find an intact sum of exactly 0.
+_K_MIN = 1e-290
+
+
+@dataclass(frozen=True, eq=False)
+class Realization:
+    """One realization of the variable-range fiber bundle, driven to global failure.
+
+    Sites are numbered ``i = y*L + x``; maps are indexed ``[y, x]``. Stresses are in units of
+    sigma0 times the external load per fiber, sigma = F/N.
+
+    Attributes
+    ----------
+    L, gamma, rho, sigma0 : the parameters; N = L*L fibers.
+    seed : the seed the thresholds were drawn with (None for explicit thresholds).
+    sigma_c : float
+        Ultimate strength: F/N at the start of the catastrophic avalanche.
+    avalanche_sizes, avalanche_lifetimes : int64 arrays
+        Size s (fibers broken between two drives) and lifetime T (parallel steps) of every
+        avalanche in chronological order, the catastrophic avalanche excluded.
+    avalanche_stress : float64 array
+        The external stress F/N at the drive that triggered each of those avalanches.
+    final_avalanche_size : int
+        Size of the catastrophic avalanche (every fiber still intact when it starts).
+    broken : bool array (L, L)
+        The broken fibers at the start of the catastrophic avalanche ("just before failure").
+    cluster_sizes : int64 array
+        Sizes of the clusters of ``broken`` (4-neighbour, periodic), descending.
+    m0, m1, m2 : the moments sum_s s^k n(s) of the cluster size distribution, the largest
+        cluster included: m0 = number of clusters, m1 = broken fibers, m2/m1 = average size.
+    wall_time : float
+        Seconds spent in :func:`simulate` (thresholds, kernel table and clusters included).
+    """
+
+    L: int
+    gamma: float
+    rho: float
+    sigma0: float
+    seed: object
+    sigma_c: float
+    avalanche_sizes: np.ndarray
+    avalanche_lifetimes: np.ndarray
+    avalanche_stress: np.ndarray
+    final_avalanche_size: int
+    broken: np.ndarray
+    cluster_sizes: np.ndarray
+    m0: int
+    m1: int
+    m2: int
+    wall_time: float = field(default=0.0)
+
+    @property
+    def N(self) -> int:
+        """Number of fibers, L*L."""
+        return self.L * self.L
+
+    @property
+    def broken_fraction(self) -> float:
+        """Fraction of fibers broken just before global failure, m1/N."""
+        return self.m1 / self.N
+
+    @property
+    def n_avalanches(self) -> int:
+        """Number of avalanches before the catastrophic one."""
+        return len(self.avalanche_sizes)
+
+    def summary(self) -> dict:
+        """The scalars of this realization as a plain dict (JSON-ready)."""
+        sizes = self.avalanche_sizes
+        return {
+            "L": self.L, "N": self.N, "gamma": self.gamma, "rho": self.rho,
+            "sigma0": self.sigma0, "seed": self.seed, "sigma_c": self.sigma_c,
+            "broken_fraction": self.broken_fraction, "n_avalanches": self.n_avalanches,
+            "largest_avalanche": int(sizes.max()) if len(sizes) else 0,
+            "final_avalanche_size": self.final_avalanche_size,
+            "m0": self.m0, "m1": self.m1, "m2": self.m2,
+            "m2_over_m1": self.m2 / self.m1 if self.m1 else math.nan,
+            "largest_cluster": int(self.cluster_sizes[0]) if len(self.cluster_sizes) else 0,
+            "wall_time": self.wall_time,
+        }
+
+
+def _check_L(L):
+    if isinstance(L, bool) or not isinstance(L, (int, np.integer)):
+        raise ValueError(f"L must be an integer, got {L!r}")
+    if L < 2:
+        raise ValueError(f"L must be at least 2, got {L}")
+    return int(L)
+
+
+def _check_positive(name, value):
+    v = float(value)
+    if not math.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return v
+
+
+def weibull_thresholds(L, rho, seed, sigma0=1.0):
+    """Draw N = L*L Weibull thresholds, P(sigma) = 1 - exp(-(sigma/sigma0)^rho).
+
+    By inverse transform, ``sigma0 * (-log1p(-u))**(1/rho)`` with u the first N doubles of
+    ``numpy.random.default_rng(seed)``: the same seed (an int or a ``SeedSequence``) gives the
+    same thresholds bit for bit. Returns float64[N] in site order ``i = y*L + x``.
+    """
+    L = _check_L(L)
+    rho = _check_positive("rho", rho)
+    sigma0 = _check_positive("sigma0", sigma0)
+    u = np.random.default_rng(seed).random(L * L)
+    return sigma0 * (-np.log1p(-u)) ** (1.0 / rho)
+
+
+@lru_cache(maxsize=16)
+def _cached_table(L, gamma):
+    return kernel_table(L, gamma)
+
+
+def _check_gamma(L, gamma):
+    g = float(gamma)
+    if not math.isfinite(g) or g < 0.0:
+        raise ValueError(f"gamma must be a finite number >= 0, got {gamma!r}")
+    r_max = math.sqrt(2.0) * (L // 2)
+    if g > 0.0 and g * math.log(r_max) > -math.log(_K_MIN):
+        raise ValueError(
+            f"gamma = {g} is too large for L = {L}: r**-gamma at the largest distance "
+            f"{r_max:.4g} underflows double precision (need gamma < "
+            f"{-math.log(_K_MIN) / math.log(r_max):.1f})")
+    return g
+
+
+def _check_thresholds(L, thresholds):
+    th = np.asarray(thresholds, dtype=np.float64)
+    N = L * L
+    if th.shape not in ((N,), (L, L)):
+        raise ValueError(
+            f"thresholds must hold N = L*L = {N} values (shape ({N},) or ({L}, {L})), "
+            f"got shape {th.shape}")
+    th = np.ascontiguousarray(th.reshape(N))
+    if not np.all(np.isfinite(th)):
+        bad = int(np.flatnonzero(~np.isfinite(th))[0])
+        raise ValueError(f"thresholds must be finite; site {bad} is {th[bad]}")
+    if np.any(th < 0.0):
+        bad = int(np.flatnonzero(th < 0.0)[0])
+        raise ValueError(f"thresholds must be >= 0; site {bad} is {th[bad]}")
+    return th
+
+
+def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check=False):
+    """Load one bundle quasi-statically to global failure (SPEC, exactly).
+
+    Parameters
+    ----------
+    L : int >= 2
+        Linear size; N = L*L fibers on a periodic square lattice.
+    gamma : float >= 0
+        Exponent of the load transfer K(r) = r^-gamma (0: global load sharing).
+    rho, sigma0 : float > 0
+        Weibull shape and scale of the thresholds (used when ``thresholds`` is None).
+    seed : int, numpy.random.SeedSequence or None
+        Seed of :func:`weibull_thresholds`; the same seed gives the same realization.
+    thresholds : array of N floats, optional
+        Explicit thresholds sigma_th,i >= 0 in site order ``i = y*L + x``; overrides the draw.
+    check : bool
+        Verify load conservation after every parallel step (slower); raises RuntimeError if
+        the total load of the intact fibers drifts from F by more than 1e-10 relative.
+
+    Returns
+    -------
+    Realization
+    """
+    t0 = time.perf_counter()
+    L = _check_L(L)
+    gamma = _check_gamma(L, gamma)
+    rho = _check_positive("rho", rho)
+    sigma0 = _check_positive("sigma0", sigma0)
+    if thresholds is None:
+        th = weibull_thresholds(L, rho, seed, sigma0)
+    elif seed is not None:
+        raise ValueError("give either seed or thresholds, not both")
+    else:
+        th = _check_thresholds(L, thresholds)
+    sizes, lifetimes, stress, order, start, load_err = run_direct(
+        _cached_table(L, gamma), th, L, bool(check), False)
+    if check and load_err > 1e-10:
+        raise RuntimeError(f"load conservation violated: relative drift {load_err:.3g}")
+    n_before = int(start[-1])
+    broken = np.zeros(L * L, dtype=np.bool_)
+    broken[order[:n_before]] = True
+    broken = broken.reshape(L, L)
+    _, csizes = label_clusters(broken)
+    csizes = np.sort(csizes)[::-1].copy()
+    return Realization(
+        L=L, gamma=gamma, rho=rho, sigma0=sigma0, seed=seed,
+        sigma_c=float(stress[-1]),
+        avalanche_sizes=sizes[:-1], avalanche_lifetimes=lifetimes[:-1],
+        avalanche_stress=stress[:-1], final_avalanche_size=int(sizes[-1]),
+        broken=broken, cluster_sizes=csizes,
+        m0=len(csizes), m1=int(csizes.sum()), m2=int((csizes * csizes).sum()),
+        wall_time=time.perf_counter() - t0)
