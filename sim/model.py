@@ -128,16 +128,20 @@ def _cached_table(L, gamma):
     return kernel_table(L, gamma)
 
 
+def max_gamma(L):
+    """The largest gamma the kernel table can hold at size L without r**-gamma underflowing
+    double precision at the largest distance sqrt(2) * (L // 2)."""
+    return -math.log(_K_MIN) / math.log(math.sqrt(2.0) * (L // 2)) if L > 2 else math.inf
+
+
 def _check_gamma(L, gamma):
     g = float(gamma)
     if not math.isfinite(g) or g < 0.0:
         raise ValueError(f"gamma must be a finite number >= 0, got {gamma!r}")
-    r_max = math.sqrt(2.0) * (L // 2)
-    if g > 0.0 and g * math.log(r_max) > -math.log(_K_MIN):
+    if g > max_gamma(L):
         raise ValueError(
             f"gamma = {g} is too large for L = {L}: r**-gamma at the largest distance "
-            f"{r_max:.4g} underflows double precision (need gamma < "
-            f"{-math.log(_K_MIN) / math.log(r_max):.1f})")
+            f"underflows double precision (need gamma <= {max_gamma(L):.1f})")
     return g
 
 

@@ -1,0 +1,126 @@
+"""fbm-campaign: plan, run, resume and inspect campaigns of the variable-range fiber bundle.
+
+Thin functions over the library; every error is one line and a non-zero exit code.
+"""
+import argparse
+import re
+import sys
+
+_DURATION = re.compile(r"^(?:(\d+(?:\.\d+)?)d)?(?:(\d+(?:\.\d+)?)h)?(?:(\d+(?:\.\d+)?)m)?"
+                       r"(?:(\d+(?:\.\d+)?)s?)?$")
+
+
+def parse_duration(text):
+    """'2h30m', '90m', '45s', '3600', '1d2h' -> seconds. Also accepts Slurm's H:MM:SS."""
+    text = text.strip()
+    if ":" in text:
+        parts = text.split(":")
+        if len(parts) <= 3 and all(p.isdigit() for p in parts):
+            secs = 0
+            for p in parts:
+                secs = secs * 60 + int(p)
+            return float(secs)
+    m = _DURATION.match(text)
+    if not text or not m or not any(m.groups()):
+        raise argparse.ArgumentTypeError(
+            f"not a duration: {text!r} (examples: 2h30m, 90m, 45s, 1:30:00)")
+    d, h, mi, s = (float(g) if g else 0.0 for g in m.groups())
+    return d * 86400 + h * 3600 + mi * 60 + s
+
+
+def _parser():
+    p = argparse.ArgumentParser(
+        prog="fbm-campaign",
+        description="Campaigns of the variable-range fiber bundle model over a (gamma, L, "
+                    "realization) grid: one HDF5 file, resumable. Launch `run` under "
+                    "`mpirun -n K` for K-1 workers, or alone for one process.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    s = sub.add_parser("plan", help="dry run: tasks, core-hours, file size")
+    s.add_argument("spec", help="campaign spec (YAML)")
+    s = sub.add_parser("run", help="run or resume a campaign")
+    s.add_argument("spec", help="campaign spec (YAML)")
+    s.add_argument("--store", choices=("auto", "parallel", "funnel"), default="auto",
+                   help="parallel: every rank writes its own rows through MPI-IO (needs h5py "
+                        "with MPI); funnel: workers send results to rank 0, which writes. "
+                        "auto: parallel when available and there are several ranks")
+    s.add_argument("--time-limit", type=parse_duration, default=None, metavar="DURATION",
+                   help="start no task that would not finish within this time (e.g. 2h30m)")
+    s.add_argument("--retry-failed", action="store_true", help="run failed tasks again")
+    s.add_argument("--grace", type=parse_duration, default=300.0, metavar="DURATION",
+                   help="after SIGTERM/SIGINT, how long in-flight tasks may finish "
+                        "(default 5m)")
+    s = sub.add_parser("status", help="done / pending / failed per (gamma, L), and the ETA")
+    s.add_argument("target", metavar="SPEC|FILE")
+    s = sub.add_parser("verify", help="check every finished row against its checksum")
+    s.add_argument("file", metavar="FILE")
+    return p
+
+
+def main_plan(args):
+    from .report import plan_text
+    from .spec import load_spec
+    print(plan_text(load_spec(args.spec)))
+    return 0
+
+
+def main_run(args):
+    from mpi4py import MPI
+
+    from .run import run_campaign
+    from .spec import load_spec
+    comm = MPI.COMM_WORLD
+    spec = load_spec(args.spec)
+    return run_campaign(spec, comm, store=args.store, time_limit=args.time_limit,
+                        retry_failed=args.retry_failed, grace=args.grace)
+
+
+def main_status(args):
+    from .report import status_text
+    print(status_text(args.target))
+    return 0
+
+
+def main_verify(args):
+    from .report import verify_text
+    text, ok = verify_text(args.file)
+    print(text)
+    return 0 if ok else 1
+
+
+def main(argv=None):
+    """Entry point of ``fbm-campaign`` and ``python -m campaign``; returns the exit code."""
+    args = _parser().parse_args(argv)
+    from .run import CampaignError
+    from .scheduler import EXIT_ERROR, EXIT_USAGE
+    from .spec import SpecError
+    handler = {"plan": main_plan, "run": main_run, "status": main_status,
+               "verify": main_verify}[args.command]
+    try:
+        return handler(args)
+    except (SpecError, CampaignError) as exc:
+        _say_once(f"fbm-campaign: error: {exc}")
+        return EXIT_USAGE
+    except BaseException:
+        # An uncaught exception in one rank would hang the others: abort the whole job
+        # (what `python -m mpi4py` does), after printing where it came from.
+        if "mpi4py.MPI" in sys.modules:
+            from mpi4py import MPI
+            if MPI.Is_initialized() and not MPI.Is_finalized() and MPI.COMM_WORLD.size > 1:
+                import traceback
+                traceback.print_exc()
+                sys.stderr.flush()
+                MPI.COMM_WORLD.Abort(EXIT_ERROR)
+        raise
+
+
+def _say_once(text):
+    """Print an error on rank 0 only (every rank raises the same one)."""
+    if "mpi4py.MPI" in sys.modules:
+        from mpi4py import MPI
+        if MPI.Is_initialized() and MPI.COMM_WORLD.rank != 0:
+            return
+    print(text, file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,126 @@
+"""What `plan`, `status` and `verify` report: read-only views of a spec, a file, a manifest."""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+
+from .manifest import judge, manifest_path, read_events, status_counts
+from .progress import format_duration, progress_path
+from .run import make_plan, open_campaign_file
+from .spec import load_spec
+from .store import TASK_DTYPE, Layout
+from .tasks import expected_seconds, spec_tasks
+
+
+def file_size_estimate(spec) -> int:
+    """Bytes of the campaign file of a spec once every task exists (datasets are allocated
+    in full when created), plus a small allowance for metadata."""
+    layout = Layout(spec.maps, spec.stress)
+    n_rows = len(spec.gammas) * spec.realizations
+    n_maps = len(spec.gammas) * spec.maps
+    total = len(spec_tasks(spec)) * TASK_DTYPE.itemsize
+    total += sum(layout.nbytes(L, n_rows, n_maps) for L in spec.Ls)
+    return total + 32 * 1024 + 700 * len(spec_tasks(spec))  # headers, chunk indexes (measured)
+
+
+def _bytes(n):
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if n < 1024 or unit == "TiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+
+
+def plan_text(spec) -> str:
+    """The dry run: tasks total / done / pending, core-hours, file size."""
+    plan = make_plan(spec)
+    pending = len(plan.todo)
+    cost = sum(expected_seconds(row["L"]) for _, row in plan.todo)
+    per_L = {}
+    for _, row in plan.todo:
+        per_L.setdefault(int(row["L"]), []).append(row)
+    lines = [
+        f"campaign {spec.name}: {spec.output}",
+        f"  grid: {len(spec.gammas)} gamma x {len(spec.Ls)} L x {spec.realizations} "
+        f"realizations = {plan.total} tasks",
+        f"  done {plan.done}, failed {plan.failed}, pending {pending}"
+        + (f" (of which {len(plan.redo)} to redo)" if plan.redo else ""),
+        f"  estimated cost of the pending tasks: {cost / 3600:.3g} core-hours "
+        f"({format_duration(cost)} on one core; cost model 0.02 s + 7.4e-10 s x N^2 per "
+        "realization, measured on a 2-core Xeon)",
+    ]
+    for L in sorted(per_L, reverse=True):
+        c = expected_seconds(L)
+        lines.append(f"    L = {L:4d}: {len(per_L[L]):6d} tasks x {c:8.3f} s = "
+                     f"{len(per_L[L]) * c / 3600:.3g} core-hours")
+    lines.append(f"  file size when complete: about {_bytes(file_size_estimate(spec))}")
+    return "\n".join(lines)
+
+
+def _running_eta(output):
+    try:
+        with open(progress_path(output), encoding="utf-8") as fh:
+            state = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    age = time.time() - state.get("updated", 0)
+    if not state.get("running", False):
+        return (f"not running (last run ended {format_duration(age)} ago with "
+                f"{state['done']}/{state['total']} done)")
+    if age > 120:
+        return f"not running (a run on {state['host']} stopped reporting {format_duration(age)} ago)"
+    return (f"running on {state['host']} (pid {state['pid']}): {state['done']}/"
+            f"{state['total']} done, {state['tasks_per_minute']:.1f} tasks/min, ETA "
+            f"{format_duration(state['eta_seconds'])} (updated {age:.0f} s ago)")
+
+
+def resolve(target):
+    """(spec or None, campaign file path) from a SPEC.yaml or a FILE.h5 argument."""
+    if target.endswith((".yaml", ".yml")):
+        spec = load_spec(target)
+        return spec, spec.output
+    return None, target
+
+
+def status_text(target) -> str:
+    """Per (gamma, L): done / failed / pending, and the ETA of a running campaign."""
+    spec, path = resolve(target)
+    if spec is not None and not os.path.exists(path):
+        tasks = spec_tasks(spec)
+        table = np.zeros(len(tasks), TASK_DTYPE)
+        table["gamma"] = [t.gamma for t in tasks]
+        table["L"] = [t.L for t in tasks]
+        counts = status_counts(table, judge({}, []))
+    else:
+        with open_campaign_file(path, "r", locking=False) as f:
+            verdict = judge(f, read_events(manifest_path(path)))
+            counts = status_counts(f["tasks"][:], verdict)
+    lines = [f"{path}", f"{'gamma':>8} {'L':>6} {'done':>6} {'failed':>6} {'pending':>7}"]
+    tot = {"done": 0, "failed": 0, "pending": 0}
+    for (g, L), c in sorted(counts.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        lines.append(f"{g:8.4g} {L:6d} {c['done']:6d} {c['failed']:6d} {c['pending']:7d}")
+        for k in tot:
+            tot[k] += c[k]
+    lines.append(f"{'total':>15} {tot['done']:6d} {tot['failed']:6d} {tot['pending']:7d}")
+    eta = _running_eta(path)
+    lines.append(eta if eta else "not running")
+    return "\n".join(lines)
+
+
+def verify_text(path):
+    """Check every finished row against its checksum and the manifest. Returns (text, ok)."""
+    with open_campaign_file(path, "r", locking=False) as f:
+        verdict = judge(f, read_events(manifest_path(path)))
+        ids = f["tasks"]["id"][:]
+    lines = [f"{path}: {len(verdict.done)} finished task(s) verified "
+             f"(checksum and manifest agree), {len(verdict.failed)} failed, "
+             f"{len(verdict.pending)} never run"]
+    if verdict.redo:
+        lines.append(f"{len(verdict.redo)} task(s) would be redone:")
+        for i, why in sorted(verdict.redo.items()):
+            lines.append(f"  {ids[i].decode()} (row {i}): {why}")
+    else:
+        lines.append("no task would be redone")
+    return "\n".join(lines), not verdict.redo

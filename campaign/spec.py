@@ -1,0 +1,222 @@
+"""The YAML campaign spec: parsing with line numbers, validation, and the parsed :class:`Spec`.
+
+Every error is a :class:`SpecError` naming the file, the line and the key. Nothing is written
+anywhere before a spec has been validated whole.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import re
+from dataclasses import dataclass
+
+import yaml
+
+import sim
+
+
+class SpecError(ValueError):
+    """A campaign spec that cannot be run; the message names the file, line and key."""
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A validated campaign spec.
+
+    Attributes
+    ----------
+    path : absolute path of the spec file; ``output`` is resolved relative to its folder.
+    text : the spec file's text, stored in the campaign file as provenance.
+    name, output, seed : campaign name, absolute output path, master seed.
+    rho, sigma0, distribution : the threshold distribution (Weibull shape and scale).
+    gammas : sorted tuple of the gamma values; Ls : sorted tuple of the sizes.
+    realizations : realizations per (gamma, L), numbered 0 .. realizations-1.
+    maps : broken-fiber maps kept per (gamma, L): those of realizations 0 .. maps-1.
+    stress : whether the avalanche-stress sequence of every task is kept.
+    """
+
+    path: str
+    text: str
+    name: str
+    output: str
+    seed: int
+    rho: float
+    sigma0: float
+    distribution: str
+    gammas: tuple
+    Ls: tuple
+    realizations: int
+    maps: int
+    stress: bool
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+    def meaning(self) -> dict:
+        """What a finished task's result depends on besides (gamma, L, realization).
+
+        A campaign file refuses a spec whose meaning differs from its own.
+        """
+        return {"seed": self.seed, "rho": self.rho, "sigma0": self.sigma0,
+                "distribution": self.distribution, "maps": self.maps, "stress": self.stress}
+
+
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+
+
+def canonical_gamma(g: float) -> float:
+    """gamma rounded to 10 decimals, so that 1.6 + 6*0.1 is the same task as 2.2."""
+    return round(float(g), 10) + 0.0
+
+
+class _Reader:
+    """Walks the composed YAML tree of one file, so every error can name its line."""
+
+    def __init__(self, path):
+        self.path = path
+        self._loader = yaml.SafeLoader("")
+
+    def fail(self, node, key, msg):
+        raise SpecError(f"{self.path}:{node.start_mark.line + 1}: {key}: {msg}")
+
+    def scalar(self, node, key):
+        if not isinstance(node, yaml.ScalarNode):
+            kind = "list" if isinstance(node, yaml.SequenceNode) else "mapping"
+            self.fail(node, key, f"expected a single value, got a {kind}")
+        return self._loader.construct_object(node)
+
+    def number(self, node, key, *, integer=False, minimum=None, strict=False):
+        v = self.scalar(node, key)
+        if isinstance(v, bool) or not isinstance(v, int if integer else (int, float)):
+            self.fail(node, key, f"expected {'an integer' if integer else 'a number'}, got {v!r}")
+        if not math.isfinite(v):
+            self.fail(node, key, f"must be finite, got {v!r}")
+        if minimum is not None and (v <= minimum if strict else v < minimum):
+            self.fail(node, key, f"must be {'>' if strict else '>='} {minimum}, got {v!r}")
+        return v
+
+    def mapping(self, node, key, allowed, required=()):
+        """{name: value node} of a mapping node, refusing unknown, repeated or missing keys."""
+        if not isinstance(node, yaml.MappingNode):
+            self.fail(node, key or "spec", "expected a mapping (key: value lines)")
+        out = {}
+        for knode, vnode in node.value:
+            name = knode.value
+            full = f"{key}.{name}" if key else name
+            if name not in allowed:
+                self.fail(knode, full, f"unknown key (allowed here: {', '.join(allowed)})")
+            if name in out:
+                self.fail(knode, full, "given twice")
+            out[name] = vnode
+        for name in required:
+            if name not in out:
+                self.fail(node, f"{key}.{name}" if key else name, "missing (required)")
+        return out
+
+    def distinct(self, node, key, values):
+        dup = sorted({v for v in values if values.count(v) > 1})
+        if dup:
+            self.fail(node, key, f"repeated value(s) {dup}")
+        return tuple(sorted(values))
+
+    def gammas(self, node):
+        key = "grid.gamma"
+        if isinstance(node, yaml.SequenceNode) and node.value:
+            values = [self.number(n, key, minimum=0.0) for n in node.value]
+        elif isinstance(node, yaml.MappingNode):
+            m = self.mapping(node, key, ("start", "stop", "step"), ("start", "stop", "step"))
+            start = self.number(m["start"], f"{key}.start", minimum=0.0)
+            stop = self.number(m["stop"], f"{key}.stop", minimum=0.0)
+            step = self.number(m["step"], f"{key}.step", minimum=0.0, strict=True)
+            if stop < start:
+                self.fail(m["stop"], f"{key}.stop", f"must be >= start ({start}), got {stop}")
+            n = int(math.floor((stop - start) / step + 1e-9)) + 1
+            values = [start + k * step for k in range(n)]
+        else:
+            self.fail(node, key, "expected a non-empty list of values or {start, stop, step}")
+        return self.distinct(node, key, [canonical_gamma(g) for g in values])
+
+    def sizes(self, node):
+        key = "grid.L"
+        if not isinstance(node, yaml.SequenceNode) or not node.value:
+            self.fail(node, key, "expected a non-empty list of sizes, e.g. [33, 65]")
+        return self.distinct(node, key, [self.number(n, key, integer=True, minimum=2)
+                                         for n in node.value])
+
+
+def parse_spec(text: str, path: str = "<spec>") -> Spec:
+    """Validate a spec's text; ``path`` names it in errors and anchors ``output``."""
+    try:
+        root = yaml.compose(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark else ""
+        raise SpecError(f"{path}{line}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
+    if root is None:
+        raise SpecError(f"{path}: the spec is empty")
+    rd = _Reader(path)
+    top = rd.mapping(root, "", ("name", "output", "seed", "model", "grid", "record"),
+                     ("name", "output", "seed", "grid"))
+    name = rd.scalar(top["name"], "name")
+    if not isinstance(name, str) or not _NAME.match(name):
+        rd.fail(top["name"], "name", f"expected a word of letters, digits, _ . + -, got {name!r}")
+    output = rd.scalar(top["output"], "output")
+    if not isinstance(output, str) or not output.endswith((".h5", ".hdf5")):
+        rd.fail(top["output"], "output", f"expected a .h5 or .hdf5 file name, got {output!r}")
+    seed = rd.number(top["seed"], "seed", integer=True, minimum=0)
+
+    rho, sigma0, distribution = 2.0, 1.0, "weibull"
+    if "model" in top:
+        m = rd.mapping(top["model"], "model", ("rho", "sigma0", "distribution"))
+        if "rho" in m:
+            rho = float(rd.number(m["rho"], "model.rho", minimum=0.0, strict=True))
+        if "sigma0" in m:
+            sigma0 = float(rd.number(m["sigma0"], "model.sigma0", minimum=0.0, strict=True))
+        if "distribution" in m:
+            distribution = rd.scalar(m["distribution"], "model.distribution")
+            if distribution != "weibull":
+                rd.fail(m["distribution"], "model.distribution",
+                        f"only 'weibull' is supported, got {distribution!r}")
+
+    g = rd.mapping(top["grid"], "grid", ("gamma", "L", "realizations"),
+                   ("gamma", "L", "realizations"))
+    gammas = rd.gammas(g["gamma"])
+    Ls = rd.sizes(g["L"])
+    too_large = [x for x in gammas if x > sim.max_gamma(Ls[-1])]
+    if too_large:
+        rd.fail(g["gamma"], "grid.gamma",
+                f"{too_large[0]} is too large for L = {Ls[-1]}: r^-gamma would underflow "
+                f"double precision (at most {sim.max_gamma(Ls[-1]):.1f})")
+    realizations = rd.number(g["realizations"], "grid.realizations", integer=True, minimum=1)
+
+    maps, stress = 0, True
+    if "record" in top:
+        r = rd.mapping(top["record"], "record", ("maps", "stress"))
+        if "maps" in r:
+            maps = rd.number(r["maps"], "record.maps", integer=True, minimum=0)
+            if maps > realizations:
+                rd.fail(r["maps"], "record.maps",
+                        f"asks for {maps} maps but there are only {realizations} realizations")
+        if "stress" in r:
+            stress = rd.scalar(r["stress"], "record.stress")
+            if not isinstance(stress, bool):
+                rd.fail(r["stress"], "record.stress", f"expected true or false, got {stress!r}")
+
+    anchored = path != "<spec>"
+    folder = os.path.dirname(os.path.abspath(path)) if anchored else os.getcwd()
+    return Spec(path=os.path.abspath(path) if anchored else path, text=text,
+                name=name, output=os.path.normpath(os.path.join(folder, output)),
+                seed=seed, rho=rho, sigma0=sigma0, distribution=distribution,
+                gammas=gammas, Ls=Ls, realizations=realizations, maps=maps, stress=stress)
+
+
+def load_spec(path: str) -> Spec:
+    """Read and validate a spec file."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+    except OSError as exc:
+        raise SpecError(f"{path}: cannot read the spec: {exc.strerror}") from None
+    return parse_spec(text, path)

@@ -1,0 +1,103 @@
+"""Shared helpers: real `mpiexec` launches of fbm-campaign, and small campaign specs."""
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+VENV_BIN = os.path.dirname(sys.executable)
+
+
+def mpiexec_command():
+    """The mpiexec that matches the MPI mpi4py was built with."""
+    for cand in (os.path.join(VENV_BIN, "mpiexec"), shutil.which("mpiexec.mpich"),
+                 shutil.which("mpiexec")):
+        if cand and os.path.exists(cand):
+            return cand
+    pytest.skip("no mpiexec on this machine")
+
+
+def campaign_cmd(*args, ranks=None):
+    """argv for `fbm-campaign ARGS`, under `mpiexec -n ranks` when ranks is given."""
+    cmd = [sys.executable, "-m", "campaign", *args]
+    if ranks is not None:
+        cmd = [mpiexec_command(), "-n", str(ranks), *cmd]
+    return cmd
+
+
+def run_campaign_cli(*args, ranks=None, timeout=300, check=None):
+    p = subprocess.run(campaign_cmd(*args, ranks=ranks), capture_output=True, text=True,
+                       timeout=timeout)
+    if check is not None:
+        assert p.returncode == check, (p.returncode, p.stdout, p.stderr)
+    return p
+
+
+def write_spec(folder, name="t", *, gamma="[0.0, 2.2, 9.0]", L="[9, 17]", realizations=3,
+               seed=2002, maps=1, extra=""):
+    path = os.path.join(folder, f"{name}.yaml")
+    with open(path, "w") as fh:
+        fh.write(textwrap.dedent(f"""\
+            name: {name}
+            output: {name}.h5
+            seed: {seed}
+            model: {{rho: 2.0, sigma0: 1.0, distribution: weibull}}
+            grid:
+              gamma: {gamma}
+              L: {L}
+              realizations: {realizations}
+            record: {{maps: {maps}}}
+            """) + extra)
+    return path
+
+
+def results_by_task(path):
+    """{task id: (row, {dataset: array})} of every finished task, without the fields that say
+    where it ran or where its rows sit (volatile fields, lrow, map_row)."""
+    from campaign.store import DONE, TASK_DTYPE, VOLATILE_FIELDS, read_result
+    skip = set(VOLATILE_FIELDS) | {"lrow", "map_row"}
+    keep = [n for n in TASK_DTYPE.names if n not in skip]
+    out = {}
+    with h5py.File(path, "r") as f:
+        table = f["tasks"][:]
+        for i, row in enumerate(table):
+            if row["status"] == DONE:
+                _, arrays = read_result(f, i, row)
+                out[row["id"].decode()] = (tuple(row[keep].tolist()), arrays)
+    return out
+
+
+def assert_same_results(a, b):
+    assert a.keys() == b.keys()
+    for k in a:
+        row_a, arr_a = a[k]
+        row_b, arr_b = b[k]
+        assert row_a == row_b, k
+        assert arr_a.keys() == arr_b.keys()
+        for name in arr_a:
+            np.testing.assert_array_equal(arr_a[name], arr_b[name], err_msg=f"{k} {name}")
+
+
+def assert_files_equal(path_a, path_b):
+    """Two campaign files hold equal datasets, element for element, apart from the timing,
+    host and rank fields of the task table."""
+    from campaign.store import VOLATILE_FIELDS
+    with h5py.File(path_a, "r") as fa, h5py.File(path_b, "r") as fb:
+        names_a, names_b = [], []
+        fa.visit(names_a.append)
+        fb.visit(names_b.append)
+        assert sorted(names_a) == sorted(names_b)
+        for name in names_a:
+            if not isinstance(fa[name], h5py.Dataset):
+                continue
+            a, b = fa[name][()], fb[name][()]
+            if name == "tasks":
+                for field in a.dtype.names:
+                    if field not in VOLATILE_FIELDS or field == "checksum":
+                        np.testing.assert_array_equal(a[field], b[field], err_msg=field)
+            else:
+                np.testing.assert_array_equal(a, b, err_msg=name)

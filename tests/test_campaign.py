@@ -1,0 +1,306 @@
+"""Campaigns under a real mpiexec: 1, 2 and 3 ranks (oversubscribed), both storage paths."""
+import hashlib
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+import sim
+from campaign.manifest import read_events
+from campaign.store import DONE, FAILED, hist_capacity, sparse_histogram
+from conftest import (assert_files_equal, assert_same_results, campaign_cmd, results_by_task,
+                      run_campaign_cli, write_spec)
+
+STORES = ["funnel", "parallel"]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def warm_numba_cache():
+    # Compile (or load) the kernels once here, so several ranks never compile at once.
+    sim.simulate(5, 1.0, seed=0)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The small spec run in one process: what every other launch must reproduce."""
+    folder = tmp_path_factory.mktemp("reference")
+    spec = write_spec(str(folder))
+    run_campaign_cli("run", spec, check=0)
+    return str(folder / "t.h5")
+
+
+@pytest.mark.parametrize("store", STORES)
+@pytest.mark.parametrize("ranks", [1, 2, 3])
+def test_ranks_and_stores_give_the_same_file(tmp_path, ranks, store, reference):
+    spec = write_spec(str(tmp_path))
+    p = run_campaign_cli("run", spec, "--store", store, ranks=ranks, check=0)
+    assert "campaign complete: 18 tasks" in p.stderr
+    out = str(tmp_path / "t.h5")
+    assert_files_equal(out, reference)
+    with h5py.File(out, "r") as f:
+        assert f.attrs["last_run_store"] == store and f.attrs["last_run_ranks"] == ranks
+        assert f.attrs["complete"]
+        ranks_used = set(f["tasks"]["rank"][:].tolist())
+    assert ranks_used == ({0} if ranks == 1 else set(range(1, ranks)))
+    run_campaign_cli("verify", out, check=0)
+
+
+def test_rows_equal_the_simulator_alone(reference):
+    with h5py.File(reference, "r") as f:
+        table = f["tasks"][:]
+        assert np.all(table["status"] == DONE)
+        spec_text = f.attrs["spec"]
+        assert "seed: 2002" in spec_text and len(f.attrs["spec_sha256"]) == 64
+        for key in ("git_commit", "numpy_version", "numba_version", "h5py_version",
+                    "mpi4py_version", "mpi_library", "fbmsweep_version", "created"):
+            assert f.attrs[key], key
+        for row in table:
+            real = sim.simulate(int(row["L"]), float(row["gamma"]), seed=int(row["seed"]))
+            assert row["sigma_c"] == real.sigma_c
+            assert row["m2"] == real.m2 and row["n_avalanches"] == real.n_avalanches
+            g = f[f"L{row['L']}"]
+            K = hist_capacity(real.N)
+            np.testing.assert_array_equal(g["avalanche_size_hist"][row["lrow"]],
+                                          sparse_histogram(real.avalanche_sizes, K))
+            np.testing.assert_array_equal(g["cluster_size_hist"][row["lrow"]],
+                                          sparse_histogram(real.cluster_sizes, K))
+            stress = g["avalanche_stress"][row["lrow"]]
+            np.testing.assert_array_equal(stress[:real.n_avalanches], real.avalanche_stress)
+            assert np.all(np.isnan(stress[real.n_avalanches:]))
+            if row["realization"] == 0:
+                np.testing.assert_array_equal(g["broken_maps"][row["map_row"]], real.broken)
+            else:
+                assert row["map_row"] == -1
+    # Common random numbers: realization r of size L has one seed for every gamma.
+    for L in (9, 17):
+        for r in range(3):
+            sel = table[(table["L"] == L) & (table["realization"] == r)]
+            assert len(set(sel["seed"].tolist())) == 1
+    # fbm-sim with a row's seed reproduces the row bit for bit.
+    row = table[-1]
+    p = subprocess.run([sys.executable, "-m", "sim", "--L", str(row["L"]), "--gamma",
+                        repr(float(row["gamma"])), "--seed", str(row["seed"]), "--json"],
+                       capture_output=True, text=True, check=True)
+    assert json.loads(p.stdout)["sigma_c"] == row["sigma_c"]
+
+
+def test_extension_keeps_finished_tasks(tmp_path):
+    small = write_spec(str(tmp_path), gamma="[0.0, 2.2]", L="[9]", realizations=2)
+    run_campaign_cli("run", small, check=0)
+    out = str(tmp_path / "t.h5")
+    with h5py.File(out, "r") as f:
+        before = f["tasks"][:]
+    big = write_spec(str(tmp_path), gamma="[0.0, 2.2, 3.0]", L="[9, 17]", realizations=3)
+    p = run_campaign_cli("run", big, check=0)
+    assert "14 of 18 tasks to do" in p.stderr
+    with h5py.File(out, "r") as f:
+        after = f["tasks"][:]
+    # The first four rows are the same tasks, untouched (not recomputed: same finish time).
+    np.testing.assert_array_equal(after[:4], before)
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    run_campaign_cli("run", write_spec(str(fresh), gamma="[0.0, 2.2, 3.0]", L="[9, 17]",
+                                       realizations=3), check=0)
+    assert_same_results(results_by_task(out), results_by_task(str(fresh / "t.h5")))
+    # Nothing left to do: a third run does nothing and says so.
+    p = run_campaign_cli("run", big, check=0)
+    assert "0 of 18 tasks to do" in p.stderr
+
+
+def _digest(*paths):
+    h = hashlib.sha256()
+    for p in paths:
+        with open(p, "rb") as fh:
+            h.update(fh.read())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("change, words", [
+    ("seed", "seed: file 2002, spec 7"),
+    ("rho", "rho: file 2.0, spec 3.0"),
+    ("maps", "maps: file 1, spec 2"),
+])
+def test_changed_meaning_is_refused(tmp_path, change, words):
+    spec = write_spec(str(tmp_path), L="[9]")
+    run_campaign_cli("run", spec, check=0)
+    out = str(tmp_path / "t.h5")
+    files = (out, out + ".manifest")
+    digest = _digest(*files)
+    kwargs = {"seed": {"seed": 7}, "rho": {}, "maps": {"maps": 2}}[change]
+    spec = write_spec(str(tmp_path), L="[9]", **kwargs)
+    if change == "rho":
+        path = pathlib.Path(spec)
+        path.write_text(path.read_text().replace("rho: 2.0", "rho: 3.0"))
+    for ranks in (None, 3):
+        p = run_campaign_cli("run", spec, ranks=ranks, check=2)
+        assert words in p.stderr and "new output file" in p.stderr
+        assert p.stderr.count("error:") == 1 and "Traceback" not in p.stderr
+    assert _digest(*files) == digest
+
+
+def _wait_for_done(manifest, n, proc, timeout=120):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        done = [e for e in read_events(manifest) if e["event"] == "done"]
+        if len(done) >= n:
+            return len(done)
+        if proc.poll() is not None:
+            pytest.fail(f"campaign ended (exit {proc.returncode}) before {n} tasks were done")
+        time.sleep(0.02)
+    pytest.fail("timed out waiting for tasks")
+
+
+def _slow_spec(folder):
+    return write_spec(folder, name="slow", gamma="[0.0, 2.2, 9.0]", L="[33, 97]",
+                      realizations=6, maps=2)
+
+
+@pytest.fixture(scope="module")
+def slow_reference(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("slow")
+    run_campaign_cli("run", _slow_spec(str(folder)), ranks=3, check=0)
+    return str(folder / "slow.h5")
+
+
+@pytest.mark.parametrize("store", STORES)
+@pytest.mark.parametrize("victim", ["mpiexec", "worker"])
+def test_kill_9_and_resume(tmp_path, store, victim, slow_reference):
+    spec = _slow_spec(str(tmp_path))
+    out = str(tmp_path / "slow.h5")
+    proc = subprocess.Popen(campaign_cmd("run", spec, "--store", store, ranks=3),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    _wait_for_done(out + ".manifest", 4, proc)
+    if victim == "mpiexec":
+        os.killpg(proc.pid, signal.SIGKILL)
+    else:
+        # A worker rank: the python process of rank 2, found by its MPI environment.
+        kids = subprocess.run(["pgrep", "-f", spec], capture_output=True,
+                              text=True).stdout.split()
+        ranks = {}
+        for pid in kids:
+            try:
+                env = pathlib.Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            for kv in env:
+                if kv.startswith(b"PMI_RANK="):
+                    ranks[int(kv.split(b"=")[1])] = int(pid)
+        os.kill(ranks[2], signal.SIGKILL)
+    try:
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        subprocess.run(["pkill", "-9", "-f", spec])    # ranks live in their own sessions
+        time.sleep(0.5)
+    events = read_events(out + ".manifest")
+    n_done = sum(e["event"] == "done" for e in events)
+    assert 4 <= n_done < 36, "the kill came too late to test anything"
+    run_campaign_cli("verify", out)                     # readable after the kill
+    p = run_campaign_cli("run", spec, "--store", store, ranks=3, check=0)
+    starts = [e for e in read_events(out + ".manifest") if e.get("phase") == "start"]
+    assert starts[-1]["todo"] <= 36 - n_done           # only what was not confirmed
+    assert "campaign complete" in p.stderr
+    assert_files_equal(out, slow_reference)
+    run_campaign_cli("verify", out, check=0)
+
+
+def test_sigterm_stops_gracefully_and_resumes(tmp_path, slow_reference):
+    spec = _slow_spec(str(tmp_path))
+    out = str(tmp_path / "slow.h5")
+    proc = subprocess.Popen(campaign_cmd("run", spec, ranks=3), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    _wait_for_done(out + ".manifest", 3, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 3, err
+    assert "signal SIGTERM" in err and "run the same command again to resume" in err
+    p = run_campaign_cli("verify", out, check=0)          # closed cleanly: nothing to redo
+    assert "no task would be redone" in p.stdout
+    run_campaign_cli("run", spec, ranks=3, check=0)
+    assert_files_equal(out, slow_reference)
+
+
+def test_time_limit(tmp_path):
+    spec = write_spec(str(tmp_path), L="[129]", realizations=1)
+    p = run_campaign_cli("run", spec, "--time-limit", "0.05s", check=3)
+    assert "time limit" in p.stderr
+    p = run_campaign_cli("run", spec, "--time-limit", "1h", check=0)
+    assert "3 of 3 tasks to do" in p.stderr
+
+
+@pytest.mark.parametrize("store", STORES)
+def test_failed_task_recorded_then_retried(tmp_path, store, reference):
+    spec = write_spec(str(tmp_path))
+    env = dict(os.environ, FBMSWEEP_INJECT_FAILURE="L17-g2.2-r1,L9-g0.0-r0")
+    p = subprocess.run(campaign_cmd("run", spec, "--store", store, ranks=3), env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 4, p.stderr
+    assert "task L17-g2.2-r1 failed: RuntimeError: failure injected" in p.stderr
+    out = str(tmp_path / "t.h5")
+    with h5py.File(out, "r") as f:
+        table = f["tasks"][:]
+    failed = table[table["status"] == FAILED]
+    assert sorted(failed["id"].tolist()) == [b"L17-g2.2-r1", b"L9-g0.0-r0"]
+    assert b"failure injected" in failed["error"][0]
+    ev = [e for e in read_events(out + ".manifest") if e["event"] == "failed"]
+    assert len(ev) == 2 and "Traceback" in ev[0]["traceback"]
+    status = run_campaign_cli("status", out, check=0).stdout
+    assert "total     16      2       0" in status
+    run_campaign_cli("run", spec, ranks=3, check=4)       # failures are not retried unasked
+    p = run_campaign_cli("run", spec, "--retry-failed", ranks=3, check=0)
+    assert "2 of 18 tasks to do" in p.stderr
+    assert_files_equal(out, reference)
+
+
+def test_plan_status_verify(tmp_path):
+    spec = write_spec(str(tmp_path))
+    p = run_campaign_cli("plan", spec, check=0)
+    assert "18 tasks" in p.stdout and "pending 18" in p.stdout and "core-hours" in p.stdout
+    assert "file size when complete" in p.stdout
+    assert not os.path.exists(tmp_path / "t.h5")          # a dry run writes nothing
+    assert "total      0      0      18" in run_campaign_cli("status", spec, check=0).stdout
+    run_campaign_cli("run", spec, check=0)
+    p = run_campaign_cli("plan", spec, check=0)
+    assert "done 18, failed 0, pending 0" in p.stdout
+    from campaign.report import file_size_estimate
+    from campaign.spec import load_spec
+    size = os.path.getsize(tmp_path / "t.h5")
+    assert 0.7 < file_size_estimate(load_spec(spec)) / size < 1.5
+    st = run_campaign_cli("status", spec, check=0).stdout
+    assert "     2.2     17      3      0       0" in st and "not running" in st
+    # Damage one finished row: verify names it, and a run redoes exactly it.
+    with h5py.File(tmp_path / "t.h5", "r+") as f:
+        f["L17/avalanche_stress"][0, 0] += 1.0
+    p = run_campaign_cli("verify", str(tmp_path / "t.h5"), check=1)
+    assert "1 task(s) would be redone" in p.stdout and "L17-g0.0-r0" in p.stdout
+    p = run_campaign_cli("run", spec, check=0)
+    assert "1 of 18 tasks to do" in p.stderr and "checksum mismatch" in p.stderr
+    run_campaign_cli("verify", str(tmp_path / "t.h5"), check=0)
+
+
+def test_bad_files(tmp_path):
+    text = tmp_path / "notes.h5"
+    text.write_text("not hdf5")
+    p = run_campaign_cli("verify", str(text), check=2)
+    assert "not a readable HDF5 file" in p.stderr and p.stderr.count("\n") == 1
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["x"] = 1
+    p = run_campaign_cli("status", str(other), check=2)
+    assert "not an fbmsweep campaign file" in p.stderr
+    p = run_campaign_cli("verify", str(tmp_path / "missing.h5"), check=2)
+    assert "no such file" in p.stderr
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\noutput: x.h5\nseed: 1\ngrid: {gamma: [1], L: [1], realizations: 1}\n")
+    p = run_campaign_cli("run", str(bad), ranks=2, check=2)
+    assert f"{bad}:4: grid.L: must be >= 2" in p.stderr and p.stderr.count("error:") == 1
+    assert sorted(os.listdir(tmp_path)) == ["bad.yaml", "notes.h5", "other.h5"]
