@@ -8,14 +8,17 @@ PY := $(VENV)/bin/python
 setup:
 	@bash scripts/setup.sh
 
+# The main job on a small default campaign: rank 0 manages, two workers, one HDF5 file.
 demo: setup
-	$(VENV)/bin/fbm-sim --L 65 --gamma 2.2 --seed 7
+	mpiexec.mpich -n 3 $(VENV)/bin/fbm-campaign run jobs/quick.yaml
+	$(VENV)/bin/fbm-campaign status jobs/quick.yaml
 
 test: setup
 	$(PY) -m pytest
 
 bench: setup
 	$(PY) bench/bench_sim.py
+	$(PY) bench/bench_campaign.py
 
 clean:
 	find . -name __pycache__ -prune -exec rm -rf {} +

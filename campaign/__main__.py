@@ -10,16 +10,25 @@ _DURATION = re.compile(r"^(?:(\d+(?:\.\d+)?)d)?(?:(\d+(?:\.\d+)?)h)?(?:(\d+(?:\.
                        r"(?:(\d+(?:\.\d+)?)s?)?$")
 
 
+_SLURM = re.compile(r"^(?:(\d+)-)?(\d+)(?::(\d+))?(?::(\d+))?$")
+
+
 def parse_duration(text):
-    """'2h30m', '90m', '45s', '3600', '1d2h' -> seconds. Also accepts Slurm's H:MM:SS."""
+    """'2h30m', '90m', '45s', '3600', '1d2h' -> seconds; also Slurm's [D-]HH:MM:SS and MM:SS
+    (what ``squeue -o %L`` prints)."""
     text = text.strip()
-    if ":" in text:
-        parts = text.split(":")
-        if len(parts) <= 3 and all(p.isdigit() for p in parts):
-            secs = 0
-            for p in parts:
-                secs = secs * 60 + int(p)
-            return float(secs)
+    m = _SLURM.match(text)
+    if m and ("-" in text or ":" in text):
+        days, a, b, c = (int(g) if g else None for g in m.groups())
+        if "-" in text and b is None:                      # D-HH
+            h, mi, s = a, 0, 0
+        elif c is not None:                                # [D-]HH:MM:SS
+            h, mi, s = a, b, c
+        elif "-" in text:                                  # D-HH:MM
+            h, mi, s = a, b, 0
+        else:                                              # MM:SS
+            h, mi, s = 0, a, b
+        return float(((days or 0) * 24 + h) * 3600 + mi * 60 + s)
     m = _DURATION.match(text)
     if not text or not m or not any(m.groups()):
         raise argparse.ArgumentTypeError(

@@ -44,6 +44,7 @@ class Progress:
         self.stream = stream if stream is not None else sys.stderr
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self._last_line = 0.0
+        self._last_tick = 0.0
         self._log = open(log_path(output), "a", encoding="utf-8")
         self.eta = float("nan")
         self.message(f"run started: {total - done_before} of {total} tasks to do, "
@@ -58,11 +59,17 @@ class Progress:
         self.stream.write(f"[fbm-campaign] {text}\n")
         self.stream.flush()
 
+    def tick(self):
+        """Refresh the bar and the ETA while waiting (at most a few times a second)."""
+        if time.time() - self._last_tick >= 0.25:
+            self.update()
+
     def update(self, *, finished=0, failed=0, remaining_cost=None, spent_cost=None,
                force=False):
         self.done += finished
         self.failed += failed
         now = time.time()
+        self._last_tick = now
         elapsed = now - self.start
         run_done = self.done - self.done_at_start
         rate = run_done / elapsed * 60 if elapsed > 0 else 0.0

@@ -97,13 +97,25 @@ def status_text(target) -> str:
         with open_campaign_file(path, "r", locking=False) as f:
             verdict = judge(f, read_events(manifest_path(path)))
             counts = status_counts(f["tasks"][:], verdict)
-    lines = [f"{path}", f"{'gamma':>8} {'L':>6} {'done':>6} {'failed':>6} {'pending':>7}"]
+    Ls = sorted({L for _, L in counts})
+    gammas = sorted({g for g, _ in counts})
+    lines = [f"{path}: tasks done/total per (gamma, L); 'f' counts failed tasks",
+             f"{'gamma':>8}" + "".join(f"{'L=' + str(L):>14}" for L in Ls)]
     tot = {"done": 0, "failed": 0, "pending": 0}
-    for (g, L), c in sorted(counts.items(), key=lambda kv: (kv[0][1], kv[0][0])):
-        lines.append(f"{g:8.4g} {L:6d} {c['done']:6d} {c['failed']:6d} {c['pending']:7d}")
-        for k in tot:
-            tot[k] += c[k]
-    lines.append(f"{'total':>15} {tot['done']:6d} {tot['failed']:6d} {tot['pending']:7d}")
+    for g in gammas:
+        cells = []
+        for L in Ls:
+            c = counts.get((g, L))
+            if c is None:
+                cells.append(f"{'-':>14}")
+                continue
+            n = c["done"] + c["failed"] + c["pending"]
+            cell = f"{c['done']}/{n}" + (f" {c['failed']}f" if c["failed"] else "")
+            cells.append(f"{cell:>14}")
+            for k in tot:
+                tot[k] += c[k]
+        lines.append(f"{g:8.4g}" + "".join(cells))
+    lines.append(f"total: {tot['done']} done, {tot['failed']} failed, {tot['pending']} pending")
     eta = _running_eta(path)
     lines.append(eta if eta else "not running")
     return "\n".join(lines)

@@ -21,7 +21,10 @@ from .store import encode, encode_failure
 from .tasks import expected_seconds
 
 TAG_TASK, TAG_RESULT = 11, 12
-POLL_SECONDS = 0.005
+# Polling: the first checks come quickly (a reply is often on its way), then the pauses
+# double up to a cap, so an idle rank costs next to no CPU. The manager's cap is short: every
+# worker waits on it, and a result it sees late is time lost on that worker.
+POLL_MIN, WORKER_POLL_MAX, MANAGER_POLL_MAX = 1e-4, 5e-3, 1e-3
 
 EXIT_OK = 0            # every task of the spec is done
 EXIT_ERROR = 1         # the run itself broke
@@ -70,16 +73,27 @@ class StopFlag:
         self.reason = signal.Signals(signum).name
 
 
-def _poll(comm, source, tag, stop=None):
-    """Receive without spinning: iprobe, sleep, repeat. Returns (message, source rank)."""
-    from mpi4py import MPI
-    status = MPI.Status()
-    while not comm.iprobe(source=source, tag=tag, status=status):
-        time.sleep(POLL_SECONDS)
-        if stop is not None and stop():
-            return None, None
-    src = status.Get_source()
-    return comm.recv(source=src, tag=tag), src
+class _Backoff:
+    """Sleeps between polls: POLL_MIN at first, doubling up to ``cap``; reset on a message."""
+
+    def __init__(self, cap):
+        self.cap = cap
+        self.pause = POLL_MIN
+
+    def sleep(self):
+        time.sleep(self.pause)
+        self.pause = min(self.cap, 2 * self.pause)
+
+    def reset(self):
+        self.pause = POLL_MIN
+
+
+def _poll(comm, source, tag):
+    """Receive without spinning: iprobe, sleep, repeat."""
+    backoff = _Backoff(WORKER_POLL_MAX)
+    while not comm.iprobe(source=source, tag=tag):
+        backoff.sleep()
+    return comm.recv(source=source, tag=tag)
 
 
 def worker_loop(comm, spec, layout, write):
@@ -89,7 +103,7 @@ def worker_loop(comm, spec, layout, write):
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
     while True:
-        msg, _ = _poll(comm, 0, TAG_TASK)
+        msg = _poll(comm, 0, TAG_TASK)
         if msg is None:
             return
         index, row = msg
@@ -198,7 +212,7 @@ class Manager:
                             "flight (it will be redone on resume)")
                         self.abandoned = True
                         return self.stopped_by
-                    self.progress.update()
+                    self.progress.tick()
                 kind, out, extra = fut.result()
                 self._done(kind, index, out, extra)
         finally:
@@ -215,6 +229,8 @@ class Manager:
         in_flight = {}
         stop_seen = None
         status = MPI.Status()
+        backoff = _Backoff(MANAGER_POLL_MAX)
+        outcomes = []
         try:
             while True:
                 while idle:
@@ -224,15 +240,20 @@ class Manager:
                     w = idle.pop(0)
                     comm.send(item, dest=w, tag=TAG_TASK)
                     in_flight[w] = item[0]
+                # Record outcomes only after the worker has its next task: the manifest's
+                # fsync (and, in the funnel path, the write) is then off its critical path.
+                for outcome in outcomes:
+                    self._done(*outcome)
+                outcomes.clear()
                 self._announce_stop()
                 if not in_flight and (self.stopped_by or not self.queue):
                     break
                 if comm.iprobe(source=MPI.ANY_SOURCE, tag=TAG_RESULT, status=status):
                     w = status.Get_source()
-                    kind, index, row, extra = comm.recv(source=w, tag=TAG_RESULT)
+                    outcomes.append(comm.recv(source=w, tag=TAG_RESULT))
                     del in_flight[w]
                     idle.append(w)
-                    self._done(kind, index, row, extra)
+                    backoff.reset()
                     continue
                 if self.stop.reason and stop_seen is None:
                     stop_seen = time.time()
@@ -242,8 +263,8 @@ class Manager:
                         "in flight; aborting the job (they will be redone on resume)")
                     self.progress.close("run ended incomplete")
                     comm.Abort(EXIT_INCOMPLETE)
-                time.sleep(POLL_SECONDS)
-                self.progress.update()
+                backoff.sleep()
+                self.progress.tick()
         finally:
             self.stop.uninstall()
         for w in workers:

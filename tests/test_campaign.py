@@ -254,7 +254,8 @@ def test_failed_task_recorded_then_retried(tmp_path, store, reference):
     ev = [e for e in read_events(out + ".manifest") if e["event"] == "failed"]
     assert len(ev) == 2 and "Traceback" in ev[0]["traceback"]
     status = run_campaign_cli("status", out, check=0).stdout
-    assert "total     16      2       0" in status
+    assert "total: 16 done, 2 failed, 0 pending" in status
+    assert "     2/3 1f" in status
     run_campaign_cli("run", spec, ranks=3, check=4)       # failures are not retried unasked
     p = run_campaign_cli("run", spec, "--retry-failed", ranks=3, check=0)
     assert "2 of 18 tasks to do" in p.stderr
@@ -267,7 +268,7 @@ def test_plan_status_verify(tmp_path):
     assert "18 tasks" in p.stdout and "pending 18" in p.stdout and "core-hours" in p.stdout
     assert "file size when complete" in p.stdout
     assert not os.path.exists(tmp_path / "t.h5")          # a dry run writes nothing
-    assert "total      0      0      18" in run_campaign_cli("status", spec, check=0).stdout
+    assert "total: 0 done, 0 failed, 18 pending" in run_campaign_cli("status", spec, check=0).stdout
     run_campaign_cli("run", spec, check=0)
     p = run_campaign_cli("plan", spec, check=0)
     assert "done 18, failed 0, pending 0" in p.stdout
@@ -276,7 +277,7 @@ def test_plan_status_verify(tmp_path):
     size = os.path.getsize(tmp_path / "t.h5")
     assert 0.7 < file_size_estimate(load_spec(spec)) / size < 1.5
     st = run_campaign_cli("status", spec, check=0).stdout
-    assert "     2.2     17      3      0       0" in st and "not running" in st
+    assert "     2.2           3/3           3/3" in st and "not running" in st
     # Damage one finished row: verify names it, and a run redoes exactly it.
     with h5py.File(tmp_path / "t.h5", "r+") as f:
         f["L17/avalanche_stress"][0, 0] += 1.0
