@@ -3,7 +3,7 @@
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo repro test bench clean
 
 setup:
 	@bash scripts/setup.sh
@@ -12,6 +12,15 @@ setup:
 demo: setup
 	mpiexec.mpich -n 3 $(VENV)/bin/fbm-campaign run jobs/quick.yaml
 	$(VENV)/bin/fbm-campaign status jobs/quick.yaml
+	$(VENV)/bin/fbm-analysis figures jobs/quick.h5 --out jobs/quick-figures
+	@echo "figures of the quick campaign: jobs/quick-figures/ (PNG, with a CSV of each)"
+
+# The reproduction of docs/REPRODUCTION.md: about an hour on two cores; resumable (run again).
+repro: setup
+	mpiexec.mpich -n 3 $(VENV)/bin/fbm-campaign run jobs/repro.yaml
+	$(VENV)/bin/fbm-analysis figures jobs/repro.h5 --out jobs/repro-figures
+	$(VENV)/bin/fbm-analysis crossover jobs/repro.h5 | tee jobs/repro-figures/crossover.txt
+	@echo "figures of the reproduction: jobs/repro-figures/"
 
 test: setup
 	$(PY) -m pytest

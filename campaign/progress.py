@@ -45,6 +45,7 @@ class Progress:
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self._last_line = 0.0
         self._last_tick = 0.0
+        self._eta_at = None           # (ETA from the cost model, when it was computed)
         self._log = open(log_path(output), "a", encoding="utf-8")
         self.eta = float("nan")
         self.message(f"run started: {total - done_before} of {total} tasks to do, "
@@ -73,9 +74,11 @@ class Progress:
         elapsed = now - self.start
         run_done = self.done - self.done_at_start
         rate = run_done / elapsed * 60 if elapsed > 0 else 0.0
-        if remaining_cost is not None and spent_cost and run_done:
+        if remaining_cost is not None and spent_cost:
             # the observed wall time per estimated second of work done, all workers together
-            self.eta = remaining_cost * elapsed / spent_cost
+            self._eta_at = (remaining_cost * elapsed / spent_cost, now)
+        if self._eta_at is not None:
+            self.eta = max(0.0, self._eta_at[0] - (now - self._eta_at[1]))
         elif rate > 0:
             self.eta = (self.total - self.done) / rate * 60
         line = (f"{self.done}/{self.total} tasks ({100 * self.done / max(1, self.total):.1f}%)"

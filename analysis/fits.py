@@ -1,0 +1,222 @@
+"""Estimators with uncertainties: the avalanche exponent tau, sigma_c(N), the m2/m1 peak."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.special import zeta
+
+from .stats import DEFAULT_BOOTSTRAP, cluster_moments
+
+# --- tau: discrete power law, maximum likelihood, Clauset-Shalizi-Newman lower cutoff ------
+
+_TAU_BOUNDS = (1.0001, 8.0)
+
+
+@dataclass
+class PowerLawFit:
+    """P(s) = s^-tau / zeta(tau, s_min) for s >= s_min."""
+
+    tau: float
+    tau_err: float      # bootstrap standard error (events resampled, s_min re-chosen)
+    s_min: int
+    n_tail: int         # events with s >= s_min
+    ks: float           # Kolmogorov-Smirnov distance of the fit on the tail
+
+
+def _tail(values, counts, s_min):
+    keep = values >= s_min
+    return values[keep].astype(float), counts[keep].astype(float)
+
+
+def tau_mle(values, counts, s_min):
+    """The exact discrete maximum-likelihood tau above s_min (Hurwitz zeta normalisation)."""
+    v, c = _tail(np.asarray(values), np.asarray(counts), s_min)
+    n = c.sum()
+    sum_log = float(np.sum(c * np.log(v)))
+
+    def nll(tau):
+        return tau * sum_log + n * math.log(zeta(tau, s_min))
+
+    return float(minimize_scalar(nll, bounds=_TAU_BOUNDS, method="bounded",
+                                 options={"xatol": 1e-7}).x)
+
+
+def ks_distance(values, counts, s_min, tau):
+    """Largest gap between the empirical and the fitted CDF on s >= s_min."""
+    v, c = _tail(np.asarray(values), np.asarray(counts), s_min)
+    emp = np.cumsum(c) / c.sum()
+    model = 1.0 - zeta(tau, v + 1.0) / zeta(tau, s_min)
+    return float(np.max(np.abs(emp - model)))
+
+
+def _choose_s_min(values, counts, min_tail, max_candidates=40):
+    """CSN: the s_min (among observed values) minimising the KS distance of the tail fit."""
+    candidates = []
+    tail = np.cumsum(counts[::-1])[::-1]          # events >= each value
+    for v, t in zip(values, tail):
+        if t >= min_tail:
+            candidates.append(int(v))
+    candidates = candidates[:max_candidates] or [int(values[0])]
+    best = None
+    for s_min in candidates:
+        if np.count_nonzero(values >= s_min) < 2:
+            continue
+        tau = tau_mle(values, counts, s_min)
+        d = ks_distance(values, counts, s_min, tau)
+        if best is None or d < best[2]:
+            best = (s_min, tau, d)
+    if best is None:
+        s_min = candidates[0]
+        tau = tau_mle(values, counts, s_min)
+        best = (s_min, tau, ks_distance(values, counts, s_min, tau))
+    return best
+
+
+def fit_powerlaw(values, counts, *, s_min=None, min_tail=50, n_boot=100, seed=0):
+    """tau of a discrete power law fitted to a histogram (values, counts).
+
+    With ``s_min`` None it is chosen by the Clauset-Shalizi-Newman method (SIAM Rev. 51, 661,
+    2009): the smallest KS distance, among lower cutoffs leaving >= ``min_tail`` events. The
+    error is the standard deviation over ``n_boot`` bootstrap resamplings of the events, each
+    refitted with its own s_min.
+    """
+    values = np.asarray(values, dtype=np.int64)
+    counts = np.asarray(counts, dtype=np.int64)
+    keep = counts > 0
+    values, counts = values[keep], counts[keep]
+    if counts.sum() < min_tail or len(values) < 3:
+        raise ValueError(f"too few events for a power-law fit ({counts.sum()} events, "
+                         f"{len(values)} distinct sizes)")
+    choose = s_min is None
+    if choose:
+        s_min, tau, ks = _choose_s_min(values, counts, min_tail)
+    else:
+        tau = tau_mle(values, counts, s_min)
+        ks = ks_distance(values, counts, s_min, tau)
+    rng = np.random.default_rng(seed)
+    p = counts / counts.sum()
+    boots = []
+    for _ in range(n_boot):
+        c = rng.multinomial(counts.sum(), p)
+        k = c > 0
+        if choose:
+            boots.append(_choose_s_min(values[k], c[k], min_tail)[1])
+        else:
+            boots.append(tau_mle(values[k], c[k], s_min))
+    err = float(np.std(boots, ddof=1)) if n_boot > 1 else math.nan
+    n_tail = int(counts[values >= s_min].sum())
+    return PowerLawFit(tau=tau, tau_err=err, s_min=int(s_min), n_tail=n_tail, ks=ks)
+
+
+# --- sigma_c(N) = sigma_inf + alpha / ln N -------------------------------------------------
+
+def fit_sigma_lnN(summary_df):
+    """Per gamma: the weighted straight line sigma_c = sigma_inf + alpha / ln N over the sizes.
+
+    ``summary_df`` is :func:`analysis.summary`'s table. Errors come from the standard errors of
+    the mean sigma_c (so two sizes give an exact line with errors, three or more a fit).
+    Returns a DataFrame with gamma, n_sizes, alpha, alpha_err, sigma_inf, sigma_inf_err.
+    """
+    import pandas as pd
+    rows = []
+    for gamma, g in summary_df.groupby("gamma"):
+        g = g[g["sigma_c_err"] > 0]
+        if len(g) < 2:
+            continue
+        x = 1.0 / np.log(g["N"].to_numpy(float))
+        y = g["sigma_c"].to_numpy()
+        w = 1.0 / g["sigma_c_err"].to_numpy()
+        coef, cov = np.polyfit(x, y, 1, w=w, cov="unscaled")
+        rows.append({"gamma": gamma, "n_sizes": len(g), "alpha": coef[0],
+                     "alpha_err": math.sqrt(cov[0, 0]), "sigma_inf": coef[1],
+                     "sigma_inf_err": math.sqrt(cov[1, 1])})
+    return pd.DataFrame(rows)
+
+
+def gls_strength(rho):
+    """Thermodynamic-limit GLS strength (rho e)^(-1/rho) (SPEC): 0.42888 for rho = 2."""
+    return (rho * math.e) ** (-1.0 / rho)
+
+
+# --- the position gamma* of the maximum of m2/m1 ----------------------------------------------
+
+@dataclass
+class PeakFit:
+    L: object            # the size, or "pooled"
+    gamma_star: float
+    err: float           # bootstrap standard deviation
+    low: float           # 95 % bootstrap interval
+    high: float
+    n_boot: int
+
+
+def _peak(gammas, ratio, half_width=2):
+    """Vertex of a parabola through the grid maximum and up to ``half_width`` points each side.
+
+    Falls back to the grid maximum when the parabola opens upwards or its vertex leaves the
+    fitted points.
+    """
+    k = int(np.nanargmax(ratio))
+    lo, hi = max(0, k - half_width), min(len(gammas), k + half_width + 1)
+    g, r = gammas[lo:hi], ratio[lo:hi]
+    if len(g) < 3 or k in (0, len(gammas) - 1):
+        return float(gammas[k])
+    a, b, _ = np.polyfit(g, r, 2)
+    if a >= 0:
+        return float(gammas[k])
+    vertex = -b / (2 * a)
+    return float(vertex) if g[0] <= vertex <= g[-1] else float(gammas[k])
+
+
+def _moment_grid(df_L, exclude_largest):
+    """gammas, and m1, m2 as [gamma, realization] arrays (NaN where missing)."""
+    gammas = np.sort(df_L["gamma"].unique())
+    reals = np.sort(df_L["realization"].unique())
+    gi = np.searchsorted(gammas, df_L["gamma"].to_numpy())
+    ri = np.searchsorted(reals, df_L["realization"].to_numpy())
+    _, m1, m2 = cluster_moments(df_L, exclude_largest)
+    M1 = np.full((len(gammas), len(reals)), np.nan)
+    M2 = np.full_like(M1, np.nan)
+    M1[gi, ri] = m1
+    M2[gi, ri] = m2
+    return gammas, M1, M2
+
+
+def peak_position(df, *, exclude_largest=False, n_boot=DEFAULT_BOOTSTRAP, seed=0,
+                  half_width=2):
+    """gamma* of the maximum of <m2>/<m1> per L, and pooled over L.
+
+    Per L, a parabola through the largest grid point and its neighbours; the bootstrap resamples
+    realizations, the same ones for every gamma (the thresholds are common across gamma), and
+    gives a standard deviation and a 95 % interval. Pooled: the inverse-variance mean of the
+    per-L values, bootstrapped with them. Returns a list of PeakFit, the pooled one last.
+    """
+    rng = np.random.default_rng(seed)
+    fits, boots = [], []
+    for L, d in df.groupby("L"):
+        gammas, M1, M2 = _moment_grid(d, exclude_largest)
+        if len(gammas) < 3:
+            continue
+        with np.errstate(invalid="ignore"):
+            best = _peak(gammas, np.nanmean(M2, 1) / np.nanmean(M1, 1), half_width)
+        n = M1.shape[1]
+        b = np.empty(n_boot)
+        for i in range(n_boot):
+            pick = rng.integers(0, n, n)
+            with np.errstate(invalid="ignore"):
+                b[i] = _peak(gammas, np.nanmean(M2[:, pick], 1) / np.nanmean(M1[:, pick], 1),
+                             half_width)
+        fits.append(PeakFit(int(L), best, float(np.std(b, ddof=1)),
+                            *np.percentile(b, [2.5, 97.5]), n_boot))
+        boots.append(b)
+    if not fits:
+        raise ValueError("need at least three gamma values at some L to locate the m2/m1 peak")
+    w = np.array([1.0 / max(f.err, 1e-6) ** 2 for f in fits])
+    pooled = float(np.sum(w * [f.gamma_star for f in fits]) / w.sum())
+    pb = np.sum(w[:, None] * np.array(boots), axis=0) / w.sum()
+    fits.append(PeakFit("pooled", pooled, float(np.std(pb, ddof=1)),
+                        *np.percentile(pb, [2.5, 97.5]), n_boot))
+    return fits
