@@ -24,6 +24,10 @@ from .load import load_histograms, load_maps, load_realizations, open_campaign  
 from .stats import summary  # noqa: E402
 
 
+# The gamma values the paper shows curves for; each figure takes the campaign's nearest ones.
+_SHOWN_GAMMAS = [0.0, 1.0, 2.0, 2.2, 3.0, 5.0, 9.0]
+
+
 class MissingData(ValueError):
     """The campaign has too little data for a figure; the message says what is missing."""
 
@@ -114,7 +118,7 @@ def fig2_strength_vs_lnN(data, stem, fmt):
         raise MissingData(f"Fig. 2 needs at least two sizes L; the campaign has L = {data.Ls}")
     t = data.table
     fits = fit_sigma_lnN(t).set_index("gamma")
-    shown = data.nearest_gammas([0.0, 1.0, 2.0, 2.2, 3.0, 5.0, 9.0])
+    shown = data.nearest_gammas(_SHOWN_GAMMAS)
     fig, ax = plt.subplots(figsize=(5.5, 4))
     cmap = plt.get_cmap("plasma")
     xs = np.linspace(0, 1.0 / math.log(min(data.Ls) ** 2) * 1.05, 50)
@@ -164,20 +168,26 @@ def _loglog_panel(ax, frame, label):
     ax.legend(fontsize=7)
 
 
-def fig3_avalanches(data, stem, fmt):
-    """Fig. 3: avalanche size distribution D(s) at the largest L, with an s^-5/2 guide."""
+def _distribution_figure(data, stem, fmt, kind, xlabel, ylabel, guide=False):
+    """A size distribution at the largest L for several gamma, log-log (Figs. 3 and 5)."""
     L = max(data.Ls)
-    shown = data.nearest_gammas([0.0, 1.0, 2.0, 2.2, 3.0, 5.0, 9.0])
-    frame = _distribution_frame(data, "avalanche_size", shown, L)
+    frame = _distribution_frame(data, kind, data.nearest_gammas(_SHOWN_GAMMAS), L)
     fig, ax = plt.subplots(figsize=(5.5, 4))
-    _loglog_panel(ax, frame, r"$D(s)$ per realization")
-    s = np.logspace(0, math.log10(frame["s"].max()), 20)
-    top = frame[frame["s"] == frame["s"].min()]["D"].max()
-    ax.plot(s, top * 3 * s ** -2.5, "k--", lw=1, label=r"$s^{-5/2}$")
-    ax.legend(fontsize=7)
-    ax.set_xlabel(r"avalanche size $s$")
+    _loglog_panel(ax, frame, ylabel)
+    if guide:
+        s = np.logspace(0, math.log10(frame["s"].max()), 20)
+        top = frame[frame["s"] == frame["s"].min()]["D"].max()
+        ax.plot(s, top * 3 * s ** -2.5, "k--", lw=1, label=r"$s^{-5/2}$")
+        ax.legend(fontsize=7)
+    ax.set_xlabel(xlabel)
     ax.set_title(f"L = {L}", fontsize=9)
     _save(fig, stem, fmt, frame)
+
+
+def fig3_avalanches(data, stem, fmt):
+    """Fig. 3: avalanche size distribution D(s) at the largest L, with an s^-5/2 guide."""
+    _distribution_figure(data, stem, fmt, "avalanche_size", r"avalanche size $s$",
+                         r"$D(s)$ per realization", guide=True)
 
 
 def fig4_maps(data, stem, fmt):
@@ -208,14 +218,8 @@ def fig4_maps(data, stem, fmt):
 
 def fig5_clusters(data, stem, fmt):
     """Fig. 5: cluster size distributions n(s_c) just before failure, several gamma."""
-    L = max(data.Ls)
-    shown = data.nearest_gammas([0.0, 1.0, 2.0, 2.2, 3.0, 5.0, 9.0])
-    frame = _distribution_frame(data, "cluster_size", shown, L)
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    _loglog_panel(ax, frame, r"$n(s_c)$ per realization")
-    ax.set_xlabel(r"cluster size $s_c$")
-    ax.set_title(f"L = {L}", fontsize=9)
-    _save(fig, stem, fmt, frame)
+    _distribution_figure(data, stem, fmt, "cluster_size", r"cluster size $s_c$",
+                         r"$n(s_c)$ per realization")
 
 
 def fig6_moments(data, stem, fmt):
