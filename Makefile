@@ -20,6 +20,7 @@ repro: setup
 	mpiexec.mpich -n 3 $(VENV)/bin/fbm-campaign run jobs/repro.yaml
 	$(VENV)/bin/fbm-analysis figures jobs/repro.h5 --out jobs/repro-figures
 	$(VENV)/bin/fbm-analysis crossover jobs/repro.h5 | tee jobs/repro-figures/crossover.txt
+	$(VENV)/bin/fbm-analysis reproduce jobs/repro.h5 | tee jobs/repro-figures/reproduction.md
 	@echo "figures of the reproduction: jobs/repro-figures/"
 
 test: setup

@@ -22,6 +22,8 @@ def _parser():
                    help="moments without each realization's largest cluster")
     s = sub.add_parser("crossover", help="gamma* per L and pooled, alpha(gamma), tau")
     s.add_argument("file")
+    s = sub.add_parser("reproduce", help="Markdown table: the paper's numbers against ours")
+    s.add_argument("file")
     s = sub.add_parser("figures", help="Figs. 1-6, 8 and the FSS collapses, with CSVs")
     s.add_argument("file")
     s.add_argument("--out", required=True, metavar="DIR")
@@ -100,6 +102,12 @@ def main_crossover(args):
     return 0
 
 
+def main_reproduce(args):
+    from .reproduction import reproduction_table
+    print(reproduction_table(args.file, args.bootstrap))
+    return 0
+
+
 def main_figures(args):
     from .figures import FIGURES, Data, MissingData
     data = Data.load(args.file, n_boot=args.bootstrap)
@@ -126,7 +134,7 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     from .load import CampaignFileError
     handler = {"summary": main_summary, "crossover": main_crossover,
-               "figures": main_figures}[args.command]
+               "reproduce": main_reproduce, "figures": main_figures}[args.command]
     try:
         return handler(args)
     except CampaignFileError as exc:

@@ -118,7 +118,8 @@ def fit_sigma_lnN(summary_df):
 
     ``summary_df`` is :func:`analysis.summary`'s table. Errors come from the standard errors of
     the mean sigma_c (so two sizes give an exact line with errors, three or more a fit).
-    Returns a DataFrame with gamma, n_sizes, alpha, alpha_err, sigma_inf, sigma_inf_err.
+    Returns a DataFrame with gamma, n_sizes, alpha, alpha_err, sigma_inf, sigma_inf_err, and
+    alpha_lls, alpha_lls_err of the paper's LLS form sigma_c = alpha / ln N (through zero).
     """
     import pandas as pd
     rows = []
@@ -130,9 +131,12 @@ def fit_sigma_lnN(summary_df):
         y = g["sigma_c"].to_numpy()
         w = 1.0 / g["sigma_c_err"].to_numpy()
         coef, cov = np.polyfit(x, y, 1, w=w, cov="unscaled")
+        # weighted least squares of y = a x: a = sum w^2 x y / sum w^2 x^2
+        a_lls = float(np.sum(w**2 * x * y) / np.sum(w**2 * x * x))
         rows.append({"gamma": gamma, "n_sizes": len(g), "alpha": coef[0],
                      "alpha_err": math.sqrt(cov[0, 0]), "sigma_inf": coef[1],
-                     "sigma_inf_err": math.sqrt(cov[1, 1])})
+                     "sigma_inf_err": math.sqrt(cov[1, 1]), "alpha_lls": a_lls,
+                     "alpha_lls_err": float(1.0 / math.sqrt(np.sum(w**2 * x * x)))})
     return pd.DataFrame(rows)
 
 

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from .manifest import judge, manifest_path, read_events, status_counts
+from .manifest import Verdict, judge, manifest_path, read_events, status_counts
 from .progress import format_duration, progress_path
 from .run import make_plan, open_campaign_file
 from .spec import load_spec
@@ -92,7 +92,7 @@ def status_text(target) -> str:
         table = np.zeros(len(tasks), TASK_DTYPE)
         table["gamma"] = [t.gamma for t in tasks]
         table["L"] = [t.L for t in tasks]
-        counts = status_counts(table, judge({}, []))
+        counts = status_counts(table, Verdict())
     else:
         with open_campaign_file(path, "r", locking=False) as f:
             verdict = judge(f, read_events(manifest_path(path)))

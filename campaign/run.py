@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import h5py
 import numpy as np
 
-from .manifest import Manifest, judge, manifest_path, read_events
+from .manifest import Manifest, Verdict, judge, manifest_path, read_events
 from .progress import Progress, format_duration
 from .provenance import now_iso, versions
 from .scheduler import (EXIT_FAILED_TASKS, EXIT_INCOMPLETE, EXIT_OK, Manager, worker_loop)
@@ -93,7 +93,7 @@ def make_plan(spec, retry_failed=False) -> Plan:
             raise CampaignError(f"output folder {folder} does not exist")
         if not os.access(folder, os.W_OK):
             raise CampaignError(f"output folder {folder} is not writable")
-        verdict = judge({}, events)
+        verdict = Verdict()
         table = np.zeros(0, TASK_DTYPE)
         counts = {}
     index = {row["id"].decode(): i for i, row in enumerate(table)}
@@ -153,6 +153,10 @@ def run_campaign(spec, comm, *, store="auto", time_limit=None, retry_failed=Fals
             if os.path.exists(spec.output):
                 with h5py.File(spec.output, "r", locking=False) as f:
                     created = f.attrs.get("created", created)
+            elif os.path.exists(manifest_path(spec.output)):
+                # The manifest of a campaign file that is gone: keep it, out of the way.
+                os.replace(manifest_path(spec.output),
+                           manifest_path(spec.output) + f".orphaned-{int(time.time())}")
             result = (store, plan, _root_attrs(spec, plan, store, comm.size, created), None)
         except (CampaignError, OSError) as exc:
             result = (None, None, None, str(exc))

@@ -72,6 +72,11 @@ def test_sigma_lnN_fit_recovers_line():
     for gamma, (s_inf, alpha) in {0.0: (0.43, 0.0), 9.0: (0.05, 2.0)}.items():
         assert abs(fit.loc[gamma, "alpha"] - alpha) < 4 * fit.loc[gamma, "alpha_err"]
         assert abs(fit.loc[gamma, "sigma_inf"] - s_inf) < 4 * fit.loc[gamma, "sigma_inf_err"]
+    # The LLS form through zero recovers alpha when sigma_inf = 0.
+    rows = [{"gamma": 9.0, "L": L, "N": L * L, "sigma_c": 2.0 / math.log(L * L),
+             "sigma_c_err": 0.001} for L in (33, 65, 129)]
+    lls = analysis.fit_sigma_lnN(pd.DataFrame(rows)).iloc[0]
+    assert lls["alpha_lls"] == pytest.approx(2.0, rel=1e-9) and lls["alpha_lls_err"] > 0
     assert analysis.gls_strength(2.0) == pytest.approx(0.42888, abs=1e-5)
 
 

@@ -67,6 +67,13 @@ def test_crossover_cli(campaign_file):
     assert "GLS check" in p.stdout
 
 
+def test_reproduce_cli(campaign_file):
+    p = analysis_cli("reproduce", campaign_file)
+    assert p.returncode == 0, p.stderr
+    assert "| σ_c, γ = 0, L = 33" in p.stdout and "2.2 ± 0.1" in p.stdout
+    assert "5/2" in p.stdout and "0.42888" in p.stdout
+
+
 def test_figures_cli(campaign_file, tmp_path):
     p = analysis_cli("figures", campaign_file, "--out", str(tmp_path / "figs"))
     assert p.returncode == 0, p.stderr

@@ -305,3 +305,14 @@ def test_bad_files(tmp_path):
     p = run_campaign_cli("run", str(bad), ranks=2, check=2)
     assert f"{bad}:4: grid.L: must be >= 2" in p.stderr and p.stderr.count("error:") == 1
     assert sorted(os.listdir(tmp_path)) == ["bad.yaml", "notes.h5", "other.h5"]
+
+
+def test_manifest_of_a_deleted_file_is_kept_aside(tmp_path):
+    spec = write_spec(str(tmp_path), L="[9]", realizations=1)
+    run_campaign_cli("run", spec, check=0)
+    os.remove(tmp_path / "t.h5")
+    p = run_campaign_cli("run", spec, check=0)
+    assert "3 of 3 tasks to do" in p.stderr
+    orphans = [n for n in os.listdir(tmp_path) if ".manifest.orphaned-" in n]
+    assert len(orphans) == 1
+    run_campaign_cli("verify", str(tmp_path / "t.h5"), check=0)
