@@ -60,6 +60,9 @@ def _parser():
                         "(default 5m)")
     s = sub.add_parser("status", help="done / pending / failed per (gamma, L), and the ETA")
     s.add_argument("target", metavar="SPEC|FILE")
+    s.add_argument("--check", action="store_true",
+                   help="print nothing; exit 0 if every task is done, 3 if some are pending, "
+                        "4 if some failed (for batch scripts)")
     s = sub.add_parser("verify", help="check every finished row against its checksum")
     s.add_argument("file", metavar="FILE")
     return p
@@ -76,15 +79,28 @@ def main_run(args):
     from mpi4py import MPI
 
     from .run import run_campaign
-    from .spec import load_spec
+    from .spec import SpecError, load_spec, parse_spec
     comm = MPI.COMM_WORLD
-    spec = load_spec(args.spec)
+    # Rank 0 reads the spec and every rank parses that same text: ranks that read the file
+    # themselves could see different versions and then disagree on collective operations.
+    text, error = None, None
+    if comm.rank == 0:
+        try:
+            text = load_spec(args.spec).text
+        except SpecError as exc:
+            error = str(exc)
+    text, error = comm.bcast((text, error), root=0)
+    if error:
+        raise SpecError(error)
+    spec = parse_spec(text, args.spec)
     return run_campaign(spec, comm, store=args.store, time_limit=args.time_limit,
                         retry_failed=args.retry_failed, grace=args.grace)
 
 
 def main_status(args):
-    from .report import status_text
+    from .report import completion, status_text
+    if args.check:
+        return completion(args.target)
     print(status_text(args.target))
     return 0
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .store import DONE, checksum, read_result
+from .store import DONE, checksum, read_result, read_table
 
 
 def manifest_path(output: str) -> str:
@@ -38,6 +38,16 @@ class Manifest:
                                "campaign") from None
         except OSError:
             pass  # file systems without flock: run anyway
+        # A kill mid-append can leave a torn last line: end it, so the next event stands alone.
+        with open(path, "rb") as fh:
+            size = fh.seek(0, os.SEEK_END)
+            torn = False
+            if size:
+                fh.seek(size - 1)
+                torn = fh.read(1) != b"\n"
+        if torn:
+            self._fh.write("\n")
+            self._fh.flush()
 
     def append(self, event: str, **fields):
         fields = {"event": event, "time": time.time(), **fields}
@@ -88,9 +98,7 @@ class Verdict:
 def judge(f, events) -> Verdict:
     """Check every row of an open campaign file against the manifest and its checksum."""
     verdict = Verdict()
-    if "tasks" not in f:
-        return verdict
-    table = f["tasks"][:]
+    table = read_table(f)
     last = task_events(events)
     for i, row in enumerate(table):
         ev = last.get(row["id"].decode())
@@ -100,7 +108,10 @@ def judge(f, events) -> Verdict:
             else:
                 verdict.pending.append(i)
         elif ev["event"] == "failed":
-            verdict.failed.append(i)
+            if row["status"] == DONE:   # a retry wrote its row, then was killed unconfirmed
+                verdict.redo[i] = "written by a retry but not confirmed in the manifest"
+            else:
+                verdict.failed.append(i)
         elif row["status"] != DONE:
             verdict.redo[i] = "confirmed in the manifest but its row is not in the file"
         else:

@@ -11,7 +11,7 @@ from .manifest import Verdict, judge, manifest_path, read_events, status_counts
 from .progress import format_duration, progress_path
 from .run import make_plan, open_campaign_file
 from .spec import load_spec
-from .store import TASK_DTYPE, Layout
+from .store import TASK_DTYPE, Layout, read_table
 from .tasks import expected_seconds, spec_tasks
 
 
@@ -84,19 +84,37 @@ def resolve(target):
     return None, target
 
 
-def status_text(target) -> str:
-    """Per (gamma, L): done / failed / pending, and the ETA of a running campaign."""
+def _counts(target):
+    """(campaign file path, {(gamma, L): {done, failed, pending}})."""
     spec, path = resolve(target)
     if spec is not None and not os.path.exists(path):
         tasks = spec_tasks(spec)
         table = np.zeros(len(tasks), TASK_DTYPE)
         table["gamma"] = [t.gamma for t in tasks]
         table["L"] = [t.L for t in tasks]
-        counts = status_counts(table, Verdict())
-    else:
-        with open_campaign_file(path, "r", locking=False) as f:
-            verdict = judge(f, read_events(manifest_path(path)))
-            counts = status_counts(f["tasks"][:], verdict)
+        return path, status_counts(table, Verdict())
+    with open_campaign_file(path, "r", locking=False) as f:
+        verdict = judge(f, read_events(manifest_path(path)))
+        return path, status_counts(read_table(f), verdict)
+
+
+def completion(target) -> int:
+    """Exit code of `status --check`: 0 complete, 3 tasks pending, 4 tasks failed.
+
+    For a SPEC, the tasks of that spec (including those the file does not have yet)."""
+    spec, _ = resolve(target)
+    if spec is not None:
+        plan = make_plan(spec)
+        return 3 if plan.todo else (4 if plan.failed else 0)
+    _, counts = _counts(target)
+    if any(c["pending"] for c in counts.values()):
+        return 3
+    return 4 if any(c["failed"] for c in counts.values()) else 0
+
+
+def status_text(target) -> str:
+    """Per (gamma, L): done / failed / pending, and the ETA of a running campaign."""
+    path, counts = _counts(target)
     Ls = sorted({L for _, L in counts})
     gammas = sorted({g for g, _ in counts})
     lines = [f"{path}: tasks done/total per (gamma, L); 'f' counts failed tasks",

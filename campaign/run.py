@@ -22,9 +22,10 @@ import numpy as np
 from .manifest import Manifest, Verdict, judge, manifest_path, read_events
 from .progress import Progress, format_duration
 from .provenance import now_iso, versions
-from .scheduler import (EXIT_FAILED_TASKS, EXIT_INCOMPLETE, EXIT_OK, Manager, worker_loop)
-from .store import (FORMAT, FORMAT_VERSION, TASK_DTYPE, Layout, existing_counts, grow,
-                    identity_rows, write_result)
+from .scheduler import (EXIT_FAILED_TASKS, EXIT_INCOMPLETE, EXIT_OK, Manager, StopFlag,
+                        ignore_stop_signals, worker_loop)
+from .store import (FORMAT, FORMAT_VERSION, Layout, existing_counts, grow_groups,
+                    identity_rows, read_table, resize_table, sync_to_disk, write_result)
 from .tasks import longest_first, spec_tasks, task_seed
 
 
@@ -70,7 +71,8 @@ class Plan:
     """What a run will do, decided by rank 0 before anything is written."""
 
     new_rows: np.ndarray      # identity rows of tasks the file does not have yet
-    n_existing: int           # rows already in the file
+    n_existing: int           # rows already in the file (new rows follow them)
+    sizes: dict               # L -> (rows, map rows) of every group once the new rows exist
     todo: list                # (row index, row) to run, longest first
     total: int                # tasks in the spec
     done: int                 # of those, confirmed finished
@@ -85,22 +87,17 @@ def make_plan(spec, retry_failed=False) -> Plan:
         with open_campaign_file(spec.output, "r", locking=False) as f:
             check_meaning(f, spec)
             verdict = judge(f, events)
-            table = f["tasks"][:] if "tasks" in f else np.zeros(0, TASK_DTYPE)
-            counts = existing_counts(f)
+            table = read_table(f)
     else:
-        folder = os.path.dirname(spec.output)
-        if not os.path.isdir(folder):
-            raise CampaignError(f"output folder {folder} does not exist")
-        if not os.access(folder, os.W_OK):
-            raise CampaignError(f"output folder {folder} is not writable")
+        check_output_folder(spec.output)
         verdict = Verdict()
-        table = np.zeros(0, TASK_DTYPE)
-        counts = {}
+        table = read_table({})
     index = {row["id"].decode(): i for i, row in enumerate(table)}
     tasks = spec_tasks(spec)
     new = [t for t in tasks if t.id not in index]
-    new_rows = identity_rows(new, [task_seed(spec.seed, t.L, t.realization) for t in new],
-                             counts, spec.maps)
+    new_rows, sizes = identity_rows(
+        new, [task_seed(spec.seed, t.L, t.realization) for t in new], existing_counts(table),
+        spec.maps)
     wanted = {index[t.id] for t in tasks if t.id in index}
     rerun = set(verdict.pending) | set(verdict.redo)
     if retry_failed:
@@ -110,9 +107,18 @@ def make_plan(spec, retry_failed=False) -> Plan:
     todo.sort(key=lambda item: (-int(item[1]["L"]), float(item[1]["gamma"]),
                                 int(item[1]["realization"])))
     failed = 0 if retry_failed else len(set(verdict.failed) & wanted)
-    return Plan(new_rows=new_rows, n_existing=len(table), todo=todo, total=len(tasks),
+    return Plan(new_rows=new_rows, n_existing=len(table), sizes=sizes, todo=todo,
+                total=len(tasks),
                 done=len(set(verdict.done) & wanted), failed=failed,
                 redo={i: why for i, why in verdict.redo.items() if i in wanted})
+
+
+def check_output_folder(output):
+    folder = os.path.dirname(output)
+    if not os.path.isdir(folder):
+        raise CampaignError(f"output folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise CampaignError(f"output folder {folder} is not writable")
 
 
 def choose_store(store, comm):
@@ -140,26 +146,67 @@ def run_campaign(spec, comm, *, store="auto", time_limit=None, retry_failed=Fals
                  grace=300.0, stream=None) -> int:
     """Run (or resume) a campaign on every rank of ``comm``; returns the exit code.
 
-    Must be called by every rank. Raises CampaignError (on every rank alike) when the spec
-    cannot run; nothing is written then.
+    Must be called by every rank, with the same spec. Raises CampaignError (on every rank
+    alike) when the spec cannot run; nothing is written then. SIGINT and SIGTERM stop the run
+    gracefully from the moment this is called until the file is closed.
     """
+    deadline = None if time_limit is None else time.time() + time_limit
+    stop = StopFlag()
+    if comm.rank == 0:
+        stop.install()
+    else:
+        ignore_stop_signals()
+    try:
+        return _run(spec, comm, store, deadline, retry_failed, grace, stream, stop)
+    finally:
+        if comm.rank == 0:
+            stop.uninstall()
+
+
+def _prepare(spec, comm, store, retry_failed):
+    """Rank 0: lock the campaign, read what is there, decide. Writes nothing but the lock."""
+    manifest = None
+    try:
+        store = choose_store(store, comm)
+        check_output_folder(spec.output)
+        created = now_iso()
+        if os.path.exists(spec.output):
+            with open_campaign_file(spec.output, "r", locking=False) as f:
+                check_meaning(f, spec)
+                created = f.attrs.get("created", created)
+        elif os.path.exists(manifest_path(spec.output)):
+            # The manifest of a campaign file that is gone: keep it, out of the way.
+            os.replace(manifest_path(spec.output),
+                       manifest_path(spec.output) + f".orphaned-{int(time.time())}")
+        manifest = Manifest(manifest_path(spec.output))    # the lock: one run per campaign
+        plan = make_plan(spec, retry_failed)
+        attrs = _root_attrs(spec, plan, store, comm.size, created)
+        return manifest, (store, plan, attrs, None)
+    except (CampaignError, OSError, RuntimeError) as exc:
+        if manifest is not None:
+            manifest.close()
+        return None, (None, None, None, str(exc))
+
+
+def _layout(f, comm, layout, plan, attrs):
+    """Add the new task rows and groups, write provenance, flush. Collective with mpio.
+
+    The table's new rows are written and flushed before the groups are allocated (which can
+    take a while), so a kill in between leaves identity rows a later run finds and uses.
+    """
+    resize_table(f, plan.n_existing + len(plan.new_rows))
+    if comm.rank == 0 and len(plan.new_rows):
+        f["tasks"][plan.n_existing:] = plan.new_rows
+    f.flush()
+    grow_groups(f, layout, plan.sizes)
+    for key, value in attrs.items():
+        f.attrs[key] = value
+    f.flush()
+
+
+def _run(spec, comm, store, deadline, retry_failed, grace, stream, stop):
     rank = comm.rank
-    result = None
-    if rank == 0:
-        try:
-            store = choose_store(store, comm)
-            plan = make_plan(spec, retry_failed)
-            created = now_iso()
-            if os.path.exists(spec.output):
-                with h5py.File(spec.output, "r", locking=False) as f:
-                    created = f.attrs.get("created", created)
-            elif os.path.exists(manifest_path(spec.output)):
-                # The manifest of a campaign file that is gone: keep it, out of the way.
-                os.replace(manifest_path(spec.output),
-                           manifest_path(spec.output) + f".orphaned-{int(time.time())}")
-            result = (store, plan, _root_attrs(spec, plan, store, comm.size, created), None)
-        except (CampaignError, OSError) as exc:
-            result = (None, None, None, str(exc))
+    manifest, result = _prepare(spec, comm, store, retry_failed) if rank == 0 else (None, None)
     store, plan, attrs, error = comm.bcast(result, root=0)
     if error:
         raise CampaignError(error)
@@ -170,13 +217,9 @@ def run_campaign(spec, comm, *, store="auto", time_limit=None, retry_failed=Fals
     else:
         f = h5py.File(spec.output, "a", rdcc_nbytes=0) if rank == 0 else None
     if f is not None:
-        # Structural changes: every rank of a parallel file makes the same ones.
-        start = grow(f, layout, plan.new_rows)
-        for key, value in attrs.items():
-            f.attrs[key] = value
-        if rank == 0 and len(plan.new_rows):
-            f["tasks"][start:start + len(plan.new_rows)] = plan.new_rows
-        f.flush()
+        _layout(f, comm, layout, plan, attrs)
+    if rank == 0:
+        sync_to_disk(spec.output)
     comm.Barrier()
 
     if rank != 0:
@@ -187,10 +230,12 @@ def run_campaign(spec, comm, *, store="auto", time_limit=None, retry_failed=Fals
                     f["tasks"][index] = row
                 else:
                     write_result(f, index, row, arrays)
+                sync_to_disk(spec.output)       # durable before the manager confirms it
         worker_loop(comm, spec, layout, writer)
         code = None
     else:
-        code = _manage(spec, comm, f, store, plan, layout, time_limit, grace, stream)
+        code = _manage(spec, comm, f, store, plan, layout, manifest, stop, deadline, grace,
+                       stream)
     code = comm.bcast(code, root=0)
 
     final = comm.bcast({"last_run_ended": now_iso(), "complete": code == EXIT_OK}
@@ -202,9 +247,8 @@ def run_campaign(spec, comm, *, store="auto", time_limit=None, retry_failed=Fals
     return code
 
 
-def _manage(spec, comm, f, store, plan, layout, time_limit, grace, stream):
+def _manage(spec, comm, f, store, plan, layout, manifest, stop, deadline, grace, stream):
     """Rank 0's part of a run; returns the exit code."""
-    manifest = Manifest(manifest_path(spec.output))
     workers = max(1, comm.size - 1)
     progress = Progress(spec.output, plan.total, plan.done, workers, stream=stream)
     for i, why in sorted(plan.redo.items()):
@@ -222,15 +266,16 @@ def _manage(spec, comm, f, store, plan, layout, time_limit, grace, stream):
             else:
                 f["tasks"][index] = row
             f.flush()
+            sync_to_disk(spec.output)           # durable before the manifest confirms it
         task = row["id"].decode()
         if kind == "done":
             manifest.append("done", task=task, row=index, checksum=row["checksum"].decode())
         else:
-            manifest.append("failed", task=task, row=index, error=row["error"].decode(),
-                            traceback=extra)
-            progress.message(f"task {task} failed: {row['error'].decode()}")
+            error = row["error"].decode("utf-8", "replace")
+            manifest.append("failed", task=task, row=index, error=error, traceback=extra)
+            progress.message(f"task {task} failed: {error}")
 
-    manager = Manager(plan.todo, record, progress, time_limit=time_limit, grace=grace)
+    manager = Manager(plan.todo, record, progress, stop, deadline=deadline, grace=grace)
     if comm.size == 1:
         stopped = manager.run_inline(spec, layout)
     else:

@@ -96,12 +96,15 @@ def _poll(comm, source, tag):
     return comm.recv(source=source, tag=tag)
 
 
-def worker_loop(comm, spec, layout, write):
-    """Ranks 1..: run tasks until told to stop. ``write(row, arrays)`` stores a result here
-    (parallel HDF5) or is None (results go to the manager, which writes)."""
-    # The manager decides when to stop; a worker finishes the task it has.
+def ignore_stop_signals():
+    """Workers: the manager decides when to stop, and a worker finishes the task it has."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+
+
+def worker_loop(comm, spec, layout, write):
+    """Ranks 1..: run tasks until told to stop. ``write(index, row, arrays)`` stores a result
+    here (parallel HDF5) or is None (results go to the manager, which writes)."""
     while True:
         msg = _poll(comm, 0, TAG_TASK)
         if msg is None:
@@ -123,19 +126,19 @@ class Manager:
     record : callable(kind, index, row, extra) storing an outcome (and, in the funnel path,
         writing the rows); called on rank 0 only.
     progress : Progress
-    time_limit : seconds from now, or None. No task is started that the cost model says
-        would not finish in time.
+    stop : StopFlag, installed by the caller for the whole run.
+    deadline : time.time() by which every task must be finished, or None. No task is started
+        that the cost model says would not finish in time.
     grace : seconds in-flight tasks get to finish after a stop signal.
     """
 
-    def __init__(self, queue, record, progress, *, time_limit=None, grace=300.0):
+    def __init__(self, queue, record, progress, stop, *, deadline=None, grace=300.0):
         self.queue = list(queue)
         self.record = record
         self.progress = progress
-        self.start = time.time()
-        self.deadline = None if time_limit is None else self.start + time_limit
+        self.deadline = deadline
         self.grace = grace
-        self.stop = StopFlag()
+        self.stop = stop
         self.stopped_by = None
         self.abandoned = False    # a task was left running when the grace period ran out
         self._announced = False
@@ -190,7 +193,6 @@ class Manager:
         caller must then close its files and leave with ``os._exit`` (the thread cannot be
         stopped, and a normal exit would wait for it).
         """
-        self.stop.install()
         pool = ThreadPoolExecutor(max_workers=1)
         try:
             while True:
@@ -216,14 +218,12 @@ class Manager:
                 kind, out, extra = fut.result()
                 self._done(kind, index, out, extra)
         finally:
-            self.stop.uninstall()
             pool.shutdown(wait=not self.abandoned)
         return self.stopped_by
 
     def run_mpi(self, comm):
         """Rank 0 of several: feed the workers until the queue is empty or a stop."""
         from mpi4py import MPI
-        self.stop.install()
         workers = list(range(1, comm.size))
         idle = list(workers)
         in_flight = {}
@@ -231,42 +231,39 @@ class Manager:
         status = MPI.Status()
         backoff = _Backoff(MANAGER_POLL_MAX)
         outcomes = []
-        try:
-            while True:
-                while idle:
-                    item = self._next()
-                    if item is None:
-                        break
-                    w = idle.pop(0)
-                    comm.send(item, dest=w, tag=TAG_TASK)
-                    in_flight[w] = item[0]
-                # Record outcomes only after the worker has its next task: the manifest's
-                # fsync (and, in the funnel path, the write) is then off its critical path.
-                for outcome in outcomes:
-                    self._done(*outcome)
-                outcomes.clear()
-                self._announce_stop()
-                if not in_flight and (self.stopped_by or not self.queue):
+        while True:
+            while idle:
+                item = self._next()
+                if item is None:
                     break
-                if comm.iprobe(source=MPI.ANY_SOURCE, tag=TAG_RESULT, status=status):
-                    w = status.Get_source()
-                    outcomes.append(comm.recv(source=w, tag=TAG_RESULT))
-                    del in_flight[w]
-                    idle.append(w)
-                    backoff.reset()
-                    continue
-                if self.stop.reason and stop_seen is None:
-                    stop_seen = time.time()
-                if stop_seen is not None and time.time() - stop_seen > self.grace:
-                    self.progress.message(
-                        f"grace period of {self.grace:g} s over with {len(in_flight)} task(s) "
-                        "in flight; aborting the job (they will be redone on resume)")
-                    self.progress.close("run ended incomplete")
-                    comm.Abort(EXIT_INCOMPLETE)
-                backoff.sleep()
-                self.progress.tick()
-        finally:
-            self.stop.uninstall()
+                w = idle.pop(0)
+                comm.send(item, dest=w, tag=TAG_TASK)
+                in_flight[w] = item[0]
+            # Record outcomes only after the worker has its next task: the manifest's
+            # fsync (and, in the funnel path, the write) is then off its critical path.
+            for outcome in outcomes:
+                self._done(*outcome)
+            outcomes.clear()
+            self._announce_stop()
+            if not in_flight and (self.stopped_by or not self.queue):
+                break
+            if comm.iprobe(source=MPI.ANY_SOURCE, tag=TAG_RESULT, status=status):
+                w = status.Get_source()
+                outcomes.append(comm.recv(source=w, tag=TAG_RESULT))
+                del in_flight[w]
+                idle.append(w)
+                backoff.reset()
+                continue
+            if self.stop.reason and stop_seen is None:
+                stop_seen = time.time()
+            if stop_seen is not None and time.time() - stop_seen > self.grace:
+                self.progress.message(
+                    f"grace period of {self.grace:g} s over with {len(in_flight)} task(s) "
+                    "in flight; aborting the job (they will be redone on resume)")
+                self.progress.close("run ended incomplete")
+                comm.Abort(EXIT_INCOMPLETE)
+            backoff.sleep()
+            self.progress.tick()
         for w in workers:
             comm.send(None, dest=w, tag=TAG_TASK)
         return self.stopped_by

@@ -64,6 +64,10 @@ class Spec:
 
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+_SCIENTIFIC = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
+MAX_GAMMAS = 100_000
+MAX_L = 16_385            # the kernel table of L = 16385 alone is 4 GiB
+MAX_TASKS = 10_000_000
 
 
 def canonical_gamma(g: float) -> float:
@@ -85,16 +89,24 @@ class _Reader:
         if not isinstance(node, yaml.ScalarNode):
             kind = "list" if isinstance(node, yaml.SequenceNode) else "mapping"
             self.fail(node, key, f"expected a single value, got a {kind}")
-        return self._loader.construct_object(node)
+        try:
+            return self._loader.construct_object(node)
+        except yaml.YAMLError as exc:
+            self.fail(node, key, f"cannot read the value {node.value!r} "
+                                 f"({getattr(exc, 'problem', None) or exc})")
 
-    def number(self, node, key, *, integer=False, minimum=None, strict=False):
+    def number(self, node, key, *, integer=False, minimum=None, strict=False, maximum=None):
         v = self.scalar(node, key)
+        if isinstance(v, str) and node.style is None and _SCIENTIFIC.match(v):
+            v = float(v)          # YAML 1.1 reads an unquoted 1e-3 as a string
         if isinstance(v, bool) or not isinstance(v, int if integer else (int, float)):
             self.fail(node, key, f"expected {'an integer' if integer else 'a number'}, got {v!r}")
         if not math.isfinite(v):
             self.fail(node, key, f"must be finite, got {v!r}")
         if minimum is not None and (v <= minimum if strict else v < minimum):
             self.fail(node, key, f"must be {'>' if strict else '>='} {minimum}, got {v!r}")
+        if maximum is not None and v > maximum:
+            self.fail(node, key, f"must be <= {maximum}, got {v!r}")
         return v
 
     def mapping(self, node, key, allowed, required=()):
@@ -133,6 +145,9 @@ class _Reader:
             if stop < start:
                 self.fail(m["stop"], f"{key}.stop", f"must be >= start ({start}), got {stop}")
             n = int(math.floor((stop - start) / step + 1e-9)) + 1
+            if n > MAX_GAMMAS:
+                self.fail(m["step"], f"{key}.step", f"gives {n} gamma values (at most "
+                                                    f"{MAX_GAMMAS}); use a larger step")
             values = [start + k * step for k in range(n)]
         else:
             self.fail(node, key, "expected a non-empty list of values or {start, stop, step}")
@@ -142,8 +157,8 @@ class _Reader:
         key = "grid.L"
         if not isinstance(node, yaml.SequenceNode) or not node.value:
             self.fail(node, key, "expected a non-empty list of sizes, e.g. [33, 65]")
-        return self.distinct(node, key, [self.number(n, key, integer=True, minimum=2)
-                                         for n in node.value])
+        return self.distinct(node, key, [self.number(n, key, integer=True, minimum=2,
+                                                     maximum=MAX_L) for n in node.value])
 
 
 def parse_spec(text: str, path: str = "<spec>") -> Spec:
@@ -165,7 +180,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     output = rd.scalar(top["output"], "output")
     if not isinstance(output, str) or not output.endswith((".h5", ".hdf5")):
         rd.fail(top["output"], "output", f"expected a .h5 or .hdf5 file name, got {output!r}")
-    seed = rd.number(top["seed"], "seed", integer=True, minimum=0)
+    seed = rd.number(top["seed"], "seed", integer=True, minimum=0, maximum=2**63 - 1)
 
     rho, sigma0, distribution = 2.0, 1.0, "weibull"
     if "model" in top:
@@ -189,7 +204,12 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         rd.fail(g["gamma"], "grid.gamma",
                 f"{too_large[0]} is too large for L = {Ls[-1]}: r^-gamma would underflow "
                 f"double precision (at most {sim.max_gamma(Ls[-1]):.1f})")
-    realizations = rd.number(g["realizations"], "grid.realizations", integer=True, minimum=1)
+    realizations = rd.number(g["realizations"], "grid.realizations", integer=True, minimum=1,
+                             maximum=MAX_TASKS)
+    n_tasks = len(gammas) * len(Ls) * realizations
+    if n_tasks > MAX_TASKS:
+        rd.fail(g["realizations"], "grid", f"{n_tasks} tasks is more than one campaign file "
+                                           f"holds ({MAX_TASKS}); split the campaign")
 
     maps, stress = 0, True
     if "record" in top:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 
 import h5py
 import numpy as np
@@ -100,80 +101,97 @@ class Layout:
                    for _, s, d, _ in self.group_datasets(L, n_rows, n_maps))
 
 
-def grow(f, layout, new_rows):
-    """Append the rows of new tasks: resize or create every dataset. Collective with mpio.
-
-    ``new_rows`` is a structured array of TASK_DTYPE with the identity fields filled (status
-    pending). Every rank of a parallel file must call this with the same arguments; only the
-    table's contents are written, by whichever rank the caller lets write (``write_rows``).
-    """
-    n_new = len(new_rows)
+def read_table(f):
+    """The rows of /tasks that hold a task (a kill while the table was being extended can
+    leave empty rows at its end; they are reused)."""
     if "tasks" not in f:
-        tasks = _create(f, "tasks", (n_new,), TASK_DTYPE, np.zeros((), TASK_DTYPE))
-        start = 0
+        return np.zeros(0, TASK_DTYPE)
+    table = f["tasks"][:]
+    used = table["id"] != b""
+    n = int(np.argmin(used)) if not used.all() else len(table)
+    return table[:n]
+
+
+def resize_table(f, n_rows):
+    """Make /tasks exactly ``n_rows`` long (creating it). Collective with mpio."""
+    if "tasks" not in f:
+        _create(f, "tasks", (n_rows,), TASK_DTYPE, blank_rows(1)[0])
     else:
-        tasks = f["tasks"]
-        start = tasks.shape[0]
-        tasks.resize((start + n_new,))
-    for L in np.unique(new_rows["L"]) if n_new else []:
-        L = int(L)
-        mine = new_rows[new_rows["L"] == L]
-        n_rows = int(mine["lrow"].max()) + 1
-        n_maps = int(mine["map_row"].max()) + 1
+        f["tasks"].resize((n_rows,))
+
+
+def grow_groups(f, layout, sizes):
+    """Create or enlarge the groups /L{L} to ``sizes[L] = (rows, map rows)``, creating any
+    dataset a kill left missing. Collective with mpio: same ``sizes`` on every rank."""
+    for L in sorted(sizes):
+        n_rows, n_maps = sizes[L]
         name = group_name(L)
         if name not in f:
             g = f.create_group(name)
             g.attrs["L"] = L
             g.attrs["N"] = L * L
             g.attrs["hist_capacity"] = hist_capacity(L * L)
-            for dname, shape, dtype, fill in layout.group_datasets(L, n_rows, max(n_maps, 0)):
+        g = f[name]
+        for dname, shape, dtype, fill in layout.group_datasets(L, n_rows, n_maps):
+            if dname not in g:
                 _create(g, dname, shape, dtype, fill)
-        else:
-            g = f[name]
-            for dname, shape, _, _ in layout.group_datasets(L, n_rows, max(n_maps, 0)):
-                if g[dname].shape[0] < shape[0]:
-                    g[dname].resize(shape)
-    return start
+            elif g[dname].shape[0] < shape[0]:
+                g[dname].resize(shape)
 
 
-def identity_rows(tasks, seeds, existing_counts, maps):
-    """Structured rows (TASK_DTYPE) of new tasks, with their lrow and map_row assigned.
+_IDENTITY = ("id", "gamma", "L", "realization", "seed", "lrow", "map_row")
 
-    ``existing_counts[L] = (rows, map rows)`` already in the file; new rows follow them in the
-    order given, so earlier tasks never move.
-    """
-    rows = np.zeros(len(tasks), dtype=TASK_DTYPE)
-    counts = dict(existing_counts)
-    for i, (t, seed) in enumerate(zip(tasks, seeds)):
-        n_rows, n_maps = counts.get(t.L, (0, 0))
-        has_map = t.realization < maps
-        rows[i] = (t.id.encode(), t.gamma, t.L, t.realization, seed, n_rows,
-                   n_maps if has_map else -1, PENDING, np.nan, np.nan, 0, 0, 0, 0, 0, 0, 0,
-                   b"", np.nan, -1, b"", np.nan, b"")
-        counts[t.L] = (n_rows + 1, n_maps + has_map)
+
+def blank_rows(n):
+    """n pending rows with every result field at its 'not computed' value."""
+    rows = np.zeros(n, dtype=TASK_DTYPE)
+    rows["status"] = PENDING
+    for name in ("sigma_c", "broken_fraction", "wall_time", "finished"):
+        rows[name] = np.nan
+    rows["rank"] = -1
+    rows["map_row"] = -1
     return rows
 
 
-def existing_counts(f):
-    """{L: (rows, map rows)} of a campaign file's groups."""
+def identity_rows(tasks, seeds, counts, maps):
+    """Rows of new tasks, with their lrow and map_row assigned, and the sizes after them.
+
+    ``counts[L] = (rows, map rows)`` already in the file; new rows follow them in the order
+    given, so earlier tasks never move. Returns (rows, {L: (rows, map rows)} with the new).
+    """
+    rows = blank_rows(len(tasks))
+    counts = dict(counts)
+    for i, (t, seed) in enumerate(zip(tasks, seeds)):
+        n_rows, n_maps = counts.get(t.L, (0, 0))
+        has_map = t.realization < maps
+        r = rows[i:i + 1]
+        r["id"], r["gamma"], r["L"] = t.id.encode(), t.gamma, t.L
+        r["realization"], r["seed"], r["lrow"] = t.realization, seed, n_rows
+        r["map_row"] = n_maps if has_map else -1
+        counts[t.L] = (n_rows + 1, n_maps + has_map)
+    return rows, counts
+
+
+def existing_counts(table):
+    """{L: (rows, map rows)} of a task table."""
     out = {}
-    if "tasks" not in f:
-        return out
-    table = f["tasks"].fields(["L", "map_row"])[:]
     for L in np.unique(table["L"]):
         mine = table[table["L"] == L]
         out[int(L)] = (len(mine), int((mine["map_row"] >= 0).sum()))
     return out
 
 
-def _own(row):
-    """A writable copy of a table row (a numpy.void viewing its own 0-d array)."""
-    return np.array(row, dtype=TASK_DTYPE)[()]
+def _fresh(row):
+    """A writable pending copy of a row: its identity, every result field reset."""
+    out = blank_rows(1)[0]
+    for name in _IDENTITY:
+        out[name] = row[name]
+    return out
 
 
 def encode(row, real, layout, *, rank=0, host=""):
     """Fill a task's row with a Realization's results; return (row, arrays) to write."""
-    row = _own(row)
+    row = _fresh(row)
     L = int(row["L"])
     K = hist_capacity(L * L)
     sizes = real.avalanche_sizes
@@ -187,7 +205,7 @@ def encode(row, real, layout, *, rank=0, host=""):
     row["largest_cluster"] = int(real.cluster_sizes[0]) if len(real.cluster_sizes) else 0
     row["wall_time"] = real.wall_time
     row["rank"] = rank
-    row["host"] = host.encode()[:64]
+    row["host"] = _fit(host, 64)
     arrays = {
         "avalanche_size_hist": sparse_histogram(sizes, K),
         "avalanche_lifetime_hist": sparse_histogram(real.avalanche_lifetimes, K),
@@ -204,13 +222,18 @@ def encode(row, real, layout, *, rank=0, host=""):
 
 
 def encode_failure(row, message, *, rank=0, host=""):
-    """A task's row marking it failed, with the last line of its error."""
-    row = _own(row)
+    """A task's row marking it failed, with its error (one line, at most 256 bytes)."""
+    row = _fresh(row)
     row["status"] = FAILED
     row["rank"] = rank
-    row["host"] = host.encode()[:64]
-    row["error"] = message.encode("utf-8", "replace")[:256]
+    row["host"] = _fit(host, 64)
+    row["error"] = _fit(" ".join(message.split()), 256)
     return row
+
+
+def _fit(text, n):
+    """UTF-8 bytes of text, cut to n bytes on a character boundary."""
+    return text.encode("utf-8", "replace")[:n].decode("utf-8", "ignore").encode()
 
 
 def checksum(row, arrays) -> str:
@@ -249,7 +272,10 @@ def read_result(f, index, row=None):
     return row, arrays
 
 
-def stored_checksum_ok(f, index, row=None) -> bool:
-    """Whether a finished task's stored rows still match the checksum in its row."""
-    row, arrays = read_result(f, index, row)
-    return row["status"] == DONE and checksum(row, arrays) == row["checksum"].decode()
+def sync_to_disk(path):
+    """fsync the file at ``path`` (all its dirty pages, whichever descriptor wrote them)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

@@ -40,8 +40,12 @@ rc=$?
 echo "$(date -Is) fbm-campaign exited with $rc"
 "$venv/bin/python" -m campaign status "$spec"
 
-if [ "$rc" -eq 3 ]; then
+# Decide from the campaign itself, not only the launcher's exit code (a launcher that was
+# signalled may report 0 for a run that stopped early).
+"$venv/bin/python" -m campaign status "$spec" --check
+state=$?
+if [ "$state" -eq 3 ] && [ "$rc" -ne 2 ]; then
     echo "incomplete: requeueing job $SLURM_JOB_ID"
     scontrol requeue "$SLURM_JOB_ID"
 fi
-exit "$rc"
+exit "$state"

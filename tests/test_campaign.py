@@ -182,18 +182,7 @@ def test_kill_9_and_resume(tmp_path, store, victim, slow_reference):
         os.killpg(proc.pid, signal.SIGKILL)
     else:
         # A worker rank: the python process of rank 2, found by its MPI environment.
-        kids = subprocess.run(["pgrep", "-f", spec], capture_output=True,
-                              text=True).stdout.split()
-        ranks = {}
-        for pid in kids:
-            try:
-                env = pathlib.Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            for kv in env:
-                if kv.startswith(b"PMI_RANK="):
-                    ranks[int(kv.split(b"=")[1])] = int(pid)
-        os.kill(ranks[2], signal.SIGKILL)
+        os.kill(_rank_pids(spec)[2], signal.SIGKILL)
     try:
         proc.wait(timeout=60)
     finally:
@@ -213,19 +202,47 @@ def test_kill_9_and_resume(tmp_path, store, victim, slow_reference):
     run_campaign_cli("verify", out, check=0)
 
 
-def test_sigterm_stops_gracefully_and_resumes(tmp_path, slow_reference):
+def _rank_pids(spec):
+    """pid of every rank of a running campaign, by rank (from their MPI environment)."""
+    ranks = {}
+    for pid in subprocess.run(["pgrep", "-f", spec], capture_output=True,
+                              text=True).stdout.split():
+        try:
+            env = pathlib.Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        for kv in env:
+            if kv.startswith(b"PMI_RANK="):
+                ranks[int(kv.split(b"=")[1])] = int(pid)
+    return ranks
+
+
+@pytest.mark.parametrize("target", ["ranks", "mpiexec"])
+def test_sigterm_stops_gracefully_and_resumes(tmp_path, target, slow_reference):
+    """SIGTERM to every rank (what Slurm's --signal does) or to mpiexec (which forwards it)."""
     spec = _slow_spec(str(tmp_path))
     out = str(tmp_path / "slow.h5")
     proc = subprocess.Popen(campaign_cmd("run", spec, ranks=3), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     _wait_for_done(out + ".manifest", 3, proc)
-    proc.send_signal(signal.SIGTERM)
+    if target == "ranks":
+        for pid in _rank_pids(spec).values():
+            os.kill(pid, signal.SIGTERM)
+    else:
+        proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 3, err
+    if target == "ranks":
+        assert proc.returncode == 3, err
+    # (mpiexec signalled itself may exit 0 or 3: hydra races the ranks for its exit code;
+    # the manifest and `status --check` say what happened either way.)
     assert "signal SIGTERM" in err and "run the same command again to resume" in err
+    ends = [e for e in read_events(out + ".manifest") if e.get("phase") == "end"]
+    assert ends[-1]["exit_code"] == 3
+    assert run_campaign_cli("status", spec, "--check").returncode == 3
     p = run_campaign_cli("verify", out, check=0)          # closed cleanly: nothing to redo
     assert "no task would be redone" in p.stdout
     run_campaign_cli("run", spec, ranks=3, check=0)
+    assert run_campaign_cli("status", spec, "--check").returncode == 0
     assert_files_equal(out, slow_reference)
 
 
@@ -260,6 +277,8 @@ def test_failed_task_recorded_then_retried(tmp_path, store, reference):
     p = run_campaign_cli("run", spec, "--retry-failed", ranks=3, check=0)
     assert "2 of 18 tasks to do" in p.stderr
     assert_files_equal(out, reference)
+    with h5py.File(out, "r") as f:
+        assert set(f["tasks"]["error"][:].tolist()) == {b""}   # no stale error after a retry
 
 
 def test_plan_status_verify(tmp_path):
@@ -316,3 +335,54 @@ def test_manifest_of_a_deleted_file_is_kept_aside(tmp_path):
     orphans = [n for n in os.listdir(tmp_path) if ".manifest.orphaned-" in n]
     assert len(orphans) == 1
     run_campaign_cli("verify", str(tmp_path / "t.h5"), check=0)
+
+
+def test_grace_period_over_aborts_with_exit_3(tmp_path):
+    spec = write_spec(str(tmp_path), gamma="[2.2]", L="[257]", realizations=3, maps=0)
+    out = str(tmp_path / "t.h5")
+    proc = subprocess.Popen(campaign_cmd("run", spec, "--grace", "0.2s", ranks=2),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    t0 = time.time()
+    log = pathlib.Path(out + ".log")
+    while not log.exists() or "run started" not in log.read_text():
+        assert time.time() - t0 < 60
+        time.sleep(0.05)
+    time.sleep(0.5)                              # an L = 257 task (seconds) is in flight
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 3, err
+    assert "grace period of 0.2 s over with 1 task(s) in flight" in err
+    run_campaign_cli("verify", out)              # the file is readable; the task is redone
+    p = run_campaign_cli("run", spec, ranks=2, check=0)
+    assert "3 of 3 tasks to do" in p.stderr
+
+
+def test_kill_during_layout_is_repaired(tmp_path, reference):
+    """Empty table rows and missing datasets, as a kill while the file grows leaves them."""
+    small = write_spec(str(tmp_path), gamma="[0.0, 2.2, 9.0]", L="[9]", realizations=3)
+    run_campaign_cli("run", small, check=0)
+    out = str(tmp_path / "t.h5")
+    with h5py.File(out, "r+") as f:
+        f["tasks"].resize((f["tasks"].shape[0] + 5,))     # rows resized, never written
+    full = write_spec(str(tmp_path))
+    run_campaign_cli("run", full, "--time-limit", "0s", check=3)   # lays out, runs nothing
+    with h5py.File(out, "r+") as f:
+        del f["L17/avalanche_stress"]                       # allocation cut short
+    run_campaign_cli("run", full, check=0)
+    run_campaign_cli("verify", out, check=0)
+    with h5py.File(out, "r") as f:
+        assert f["tasks"].shape == (18,)
+    assert_same_results(results_by_task(out), results_by_task(reference))
+
+
+def test_torn_manifest_line(tmp_path, reference):
+    spec = write_spec(str(tmp_path), L="[9]")
+    run_campaign_cli("run", spec, check=0)
+    out = str(tmp_path / "t.h5")
+    with open(out + ".manifest", "a") as fh:
+        fh.write('{"event": "done", "task": "L17-g0.0-r0", "chec')      # a kill mid-append
+    run_campaign_cli("run", write_spec(str(tmp_path)), check=0)
+    events = read_events(out + ".manifest")
+    assert sum(e["event"] == "done" for e in events) == 18     # none swallowed by the torn line
+    run_campaign_cli("verify", out, check=0)
