@@ -113,13 +113,38 @@ def fit_powerlaw(values, counts, *, s_min=None, min_tail=50, n_boot=100, seed=0)
 
 # --- sigma_c(N) = sigma_inf + alpha / ln N -------------------------------------------------
 
-def fit_sigma_lnN(summary_df):
-    """Per gamma: the weighted straight line sigma_c = sigma_inf + alpha / ln N over the sizes.
+def _weighted_line(x, y, err, through_zero=False):
+    """Weighted least squares y = a x (+ b): ((a, b), (da, db), chi2 per degree of freedom).
 
-    ``summary_df`` is :func:`analysis.summary`'s table. Errors come from the standard errors of
-    the mean sigma_c (so two sizes give an exact line with errors, three or more a fit).
-    Returns a DataFrame with gamma, n_sizes, alpha, alpha_err, sigma_inf, sigma_inf_err, and
-    alpha_lls, alpha_lls_err of the paper's LLS form sigma_c = alpha / ln N (through zero).
+    Errors are scaled by sqrt(chi2/dof) when that exceeds 1, so a line that does not describe
+    the data gets error bars that say so.
+    """
+    w = 1.0 / err**2
+    if through_zero:
+        a = np.sum(w * x * y) / np.sum(w * x * x)
+        coef, var = np.array([a, 0.0]), np.array([1.0 / np.sum(w * x * x), 0.0])
+    else:
+        A = np.vstack([x, np.ones_like(x)]).T
+        cov = np.linalg.inv(A.T @ (A * w[:, None]))
+        coef = cov @ (A.T @ (w * y))
+        var = np.diag(cov)
+    dof = len(x) - (1 if through_zero else 2)
+    chi2 = float(np.sum(w * (y - coef[0] * x - coef[1]) ** 2))
+    red = chi2 / dof if dof > 0 else math.nan
+    scale = max(1.0, red) if dof > 0 else 1.0
+    return coef, np.sqrt(var * scale), red
+
+
+def fit_sigma_lnN(summary_df, *, x_of_N=lambda N: 1.0 / np.log(N)):
+    """Per gamma: the weighted straight line sigma_c = sigma_inf + alpha x(N) over the sizes,
+    x = 1/ln N by default (the paper's Fig. 2); ``x_of_N=lambda N: N**(-2/3)`` gives the GLS
+    finite-size form.
+
+    ``summary_df`` is :func:`analysis.summary`'s table; the weights are the standard errors of
+    the mean sigma_c, scaled up by sqrt(chi2/dof) where the line fits worse than they allow.
+    Returns a DataFrame with gamma, n_sizes, alpha, alpha_err, sigma_inf, sigma_inf_err, chi2
+    (per degree of freedom), and alpha_lls, alpha_lls_err, chi2_lls of the paper's LLS form
+    sigma_c = alpha x(N) through zero.
     """
     import pandas as pd
     rows = []
@@ -127,16 +152,14 @@ def fit_sigma_lnN(summary_df):
         g = g[g["sigma_c_err"] > 0]
         if len(g) < 2:
             continue
-        x = 1.0 / np.log(g["N"].to_numpy(float))
+        x = x_of_N(g["N"].to_numpy(float))
         y = g["sigma_c"].to_numpy()
-        w = 1.0 / g["sigma_c_err"].to_numpy()
-        coef, cov = np.polyfit(x, y, 1, w=w, cov="unscaled")
-        # weighted least squares of y = a x: a = sum w^2 x y / sum w^2 x^2
-        a_lls = float(np.sum(w**2 * x * y) / np.sum(w**2 * x * x))
-        rows.append({"gamma": gamma, "n_sizes": len(g), "alpha": coef[0],
-                     "alpha_err": math.sqrt(cov[0, 0]), "sigma_inf": coef[1],
-                     "sigma_inf_err": math.sqrt(cov[1, 1]), "alpha_lls": a_lls,
-                     "alpha_lls_err": float(1.0 / math.sqrt(np.sum(w**2 * x * x)))})
+        err = g["sigma_c_err"].to_numpy()
+        (a, b), (da, db), red = _weighted_line(x, y, err)
+        (a0, _), (da0, _), red0 = _weighted_line(x, y, err, through_zero=True)
+        rows.append({"gamma": gamma, "n_sizes": len(g), "alpha": a, "alpha_err": da,
+                     "sigma_inf": b, "sigma_inf_err": db, "chi2": red, "alpha_lls": a0,
+                     "alpha_lls_err": da0, "chi2_lls": red0})
     return pd.DataFrame(rows)
 
 

@@ -10,6 +10,11 @@ from .load import load_histograms, load_realizations, open_campaign
 from .stats import summary
 
 
+# The exact GLS burst distribution approaches s^-5/2 only for large s; below about s = 10 its
+# local slope is steeper, so the tail fit starts there (the CSN choice is reported beside it).
+TAIL_S_MIN = 10
+
+
 def _pm(value, err, digits=4):
     if err is None or not np.isfinite(err):
         return f"{value:.{digits}f}"
@@ -37,9 +42,17 @@ def reproduction_table(path, n_boot=1000) -> str:
         if len(f0):
             rows.append((f"σ_∞ from σ_c = σ_∞ + α/ln N, γ = {g0:g}",
                          f"{gls_strength(rho):.5f}",
-                         _pm(f0.sigma_inf.iloc[0], f0.sigma_inf_err.iloc[0])))
+                         f"{_pm(f0.sigma_inf.iloc[0], f0.sigma_inf_err.iloc[0])} "
+                         f"(χ²/dof {f0.chi2.iloc[0]:.2g})"))
             rows.append((f"α (L-dependence of σ_c), γ = {g0:g}", "0 (size-independent)",
                          _pm(f0.alpha.iloc[0], f0.alpha_err.iloc[0])))
+        gls_fit = fit_sigma_lnN(t, x_of_N=lambda N: N ** (-2.0 / 3.0))
+        f0 = gls_fit[gls_fit["gamma"] == g0]
+        if len(f0):
+            rows.append((f"σ_∞ from σ_c = σ_∞ + a N^(−2/3), γ = {g0:g}",
+                         f"{gls_strength(rho):.5f}",
+                         f"{_pm(f0.sigma_inf.iloc[0], f0.sigma_inf_err.iloc[0])} "
+                         f"(χ²/dof {f0.chi2.iloc[0]:.2g})"))
     for _, r in gls.iterrows():
         rows.append((f"broken fraction at failure, γ = {g0:g}, L = {int(r.L)}",
                      f"1 − e^(−1/ρ) = {1 - math.exp(-1 / rho):.4f} (N → ∞)",
@@ -54,19 +67,21 @@ def reproduction_table(path, n_boot=1000) -> str:
             continue
         v, c = hists[(gamma, L)]
         try:
-            fit = fit_powerlaw(v, c, n_boot=min(n_boot, 100))
+            csn = fit_powerlaw(v, c, n_boot=min(n_boot, 100))
+            tail = fit_powerlaw(v, c, s_min=TAIL_S_MIN, n_boot=min(n_boot, 100))
         except ValueError:
             continue
         rows.append((f"τ, γ = {gamma:g} (< γ*), L = {L}", "5/2",
-                     f"{_pm(fit.tau, fit.tau_err, 3)} (s ≥ {fit.s_min})"))
+                     f"{_pm(tail.tau, tail.tau_err, 3)} (s ≥ {TAIL_S_MIN}); "
+                     f"{_pm(csn.tau, csn.tau_err, 3)} (s ≥ {csn.s_min}, CSN)"))
     if len(fits):
         big = fits[fits["gamma"] >= 3.0]
         for _, r in big.iterrows():
-            rows.append((f"α, γ = {r.gamma:g}: σ_c = α/ln N | σ_∞ + α/ln N",
+            rows.append((f"α, γ = {r.gamma:g}: σ_c = α/ln N; σ_c = σ_∞ + α/ln N",
                          "σ_c ≈ α/ln N (LLS; no value given)",
-                         f"α = {_pm(r.alpha_lls, r.alpha_lls_err, 3)} | α = "
-                         f"{_pm(r.alpha, r.alpha_err, 3)}, σ_∞ = "
-                         f"{_pm(r.sigma_inf, r.sigma_inf_err, 3)}"))
+                         f"α = {_pm(r.alpha_lls, r.alpha_lls_err, 3)} (χ²/dof "
+                         f"{r.chi2_lls:.2g}); α = {_pm(r.alpha, r.alpha_err, 3)}, σ_∞ = "
+                         f"{_pm(r.sigma_inf, r.sigma_inf_err, 3)} (χ²/dof {r.chi2:.2g})"))
     for p in peaks:
         name = f"L = {p.L}" if p.L != "pooled" else "pooled over L"
         rows.append((f"γ* of the m2/m1 maximum, {name}", "2.2 ± 0.1",
