@@ -26,7 +26,7 @@ from .scheduler import (EXIT_FAILED_TASKS, EXIT_INCOMPLETE, EXIT_OK, Manager, St
                         ignore_stop_signals, worker_loop)
 from .store import (FORMAT, FORMAT_VERSION, Layout, existing_counts, grow_groups,
                     identity_rows, read_table, resize_table, sync_to_disk, write_result)
-from .tasks import longest_first, spec_tasks, task_seed
+from .tasks import spec_tasks, task_seed
 
 
 class CampaignError(RuntimeError):
@@ -104,6 +104,7 @@ def make_plan(spec, retry_failed=False) -> Plan:
         rerun |= set(verdict.failed)
     todo = [(i, table[i]) for i in sorted(rerun & wanted)]
     todo += [(len(table) + k, row) for k, row in enumerate(new_rows)]
+    # Longest first (cost grows as N^2), so no large task starts last while the others idle.
     todo.sort(key=lambda item: (-int(item[1]["L"]), float(item[1]["gamma"]),
                                 int(item[1]["realization"])))
     failed = 0 if retry_failed else len(set(verdict.failed) & wanted)

@@ -56,8 +56,3 @@ def expected_seconds(L) -> float:
 def spec_tasks(spec) -> list[Task]:
     """Every task of a spec, in the canonical order (L, gamma, realization)."""
     return [Task(L, g, r) for L in spec.Ls for g in spec.gammas for r in range(spec.realizations)]
-
-
-def longest_first(tasks):
-    """Tasks in the order a scheduler should hand them out: most expensive first, then stable."""
-    return sorted(tasks, key=lambda t: (-t.L, t.gamma, t.realization))
