@@ -37,22 +37,16 @@ def reproduction_table(path, n_boot=1000) -> str:
                      f"(ρe)^(−1/ρ) = {gls_strength(rho):.5f} (N → ∞)",
                      _pm(r.sigma_c, r.sigma_c_err)))
     fits = fit_sigma_lnN(t)
-    if len(fits):
-        f0 = fits[fits["gamma"] == g0]
+    gls_fit = fit_sigma_lnN(t, x_of_N=lambda N: N ** (-2.0 / 3.0))
+    for form, table in (("α/ln N", fits), ("a N^(−2/3)", gls_fit)):
+        f0 = table[table["gamma"] == g0] if len(table) else table
         if len(f0):
-            rows.append((f"σ_∞ from σ_c = σ_∞ + α/ln N, γ = {g0:g}",
-                         f"{gls_strength(rho):.5f}",
-                         f"{_pm(f0.sigma_inf.iloc[0], f0.sigma_inf_err.iloc[0])} "
-                         f"(χ²/dof {f0.chi2.iloc[0]:.2g})"))
-            rows.append((f"α (L-dependence of σ_c), γ = {g0:g}", "0 (size-independent)",
-                         _pm(f0.alpha.iloc[0], f0.alpha_err.iloc[0])))
-        gls_fit = fit_sigma_lnN(t, x_of_N=lambda N: N ** (-2.0 / 3.0))
-        f0 = gls_fit[gls_fit["gamma"] == g0]
-        if len(f0):
-            rows.append((f"σ_∞ from σ_c = σ_∞ + a N^(−2/3), γ = {g0:g}",
-                         f"{gls_strength(rho):.5f}",
-                         f"{_pm(f0.sigma_inf.iloc[0], f0.sigma_inf_err.iloc[0])} "
-                         f"(χ²/dof {f0.chi2.iloc[0]:.2g})"))
+            f0 = f0.iloc[0]
+            rows.append((f"σ_∞ from σ_c = σ_∞ + {form}, γ = {g0:g}", f"{gls_strength(rho):.5f}",
+                         f"{_pm(f0.sigma_inf, f0.sigma_inf_err)} (χ²/dof {f0.chi2:.2g})"))
+            if table is fits:
+                rows.append((f"α (L-dependence of σ_c), γ = {g0:g}", "0 (size-independent)",
+                             _pm(f0.alpha, f0.alpha_err)))
     for _, r in gls.iterrows():
         rows.append((f"broken fraction at failure, γ = {g0:g}, L = {int(r.L)}",
                      f"1 − e^(−1/ρ) = {1 - math.exp(-1 / rho):.4f} (N → ∞)",
