@@ -18,7 +18,9 @@ from campaign.store import DONE, FAILED, hist_capacity, sparse_histogram
 from conftest import (assert_files_equal, assert_same_results, campaign_cmd, results_by_task,
                       run_campaign_cli, write_spec)
 
-STORES = ["funnel", "parallel"]
+# The parallel store exists only with an MPI build of h5py (the no-root install has none).
+STORES = ["funnel", pytest.param("parallel", marks=pytest.mark.skipif(
+    not h5py.get_config().mpi, reason="h5py is not built with MPI"))]
 
 
 @pytest.fixture(scope="module", autouse=True)
