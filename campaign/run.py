@@ -25,7 +25,8 @@ from .provenance import now_iso, versions
 from .scheduler import (EXIT_FAILED_TASKS, EXIT_INCOMPLETE, EXIT_OK, Manager, StopFlag,
                         ignore_stop_signals, worker_loop)
 from .store import (FORMAT, FORMAT_VERSION, Layout, existing_counts, grow_groups,
-                    identity_rows, read_table, resize_table, sync_to_disk, write_result)
+                    identity_rows, open_datasets, read_table, resize_table, sync_to_disk,
+                    write_result)
 from .tasks import spec_tasks, task_seed
 
 
@@ -217,8 +218,10 @@ def _run(spec, comm, store, deadline, retry_failed, grace, stream, stop):
         f = h5py.File(spec.output, "a", driver="mpio", comm=comm, rdcc_nbytes=0)
     else:
         f = h5py.File(spec.output, "a", rdcc_nbytes=0) if rank == 0 else None
+    datasets = None
     if f is not None:
         _layout(f, comm, layout, plan, attrs)
+        datasets = open_datasets(f)
     if rank == 0:
         sync_to_disk(spec.output)
     comm.Barrier()
@@ -227,16 +230,13 @@ def _run(spec, comm, store, deadline, retry_failed, grace, stream, stop):
         writer = None
         if store == "parallel":
             def writer(index, row, arrays):
-                if arrays is None:
-                    f["tasks"][index] = row
-                else:
-                    write_result(f, index, row, arrays)
+                write_result(datasets, index, row, arrays)
                 sync_to_disk(spec.output)       # durable before the manager confirms it
         worker_loop(comm, spec, layout, writer)
         code = None
     else:
-        code = _manage(spec, comm, f, store, plan, layout, manifest, stop, deadline, grace,
-                       stream)
+        code = _manage(spec, comm, f, datasets, store, plan, layout, manifest, stop, deadline,
+                       grace, stream)
     code = comm.bcast(code, root=0)
 
     final = comm.bcast({"last_run_ended": now_iso(), "complete": code == EXIT_OK}
@@ -248,7 +248,8 @@ def _run(spec, comm, store, deadline, retry_failed, grace, stream, stop):
     return code
 
 
-def _manage(spec, comm, f, store, plan, layout, manifest, stop, deadline, grace, stream):
+def _manage(spec, comm, f, datasets, store, plan, layout, manifest, stop, deadline, grace,
+            stream):
     """Rank 0's part of a run; returns the exit code."""
     workers = max(1, comm.size - 1)
     progress = Progress(spec.output, plan.total, plan.done, workers, stream=stream)
@@ -262,10 +263,7 @@ def _manage(spec, comm, f, store, plan, layout, manifest, stop, deadline, grace,
 
     def record(kind, index, row, extra):
         if writes_here:
-            if kind == "done":
-                write_result(f, index, row, extra)
-            else:
-                f["tasks"][index] = row
+            write_result(datasets, index, row, extra if kind == "done" else None)
             f.flush()
             sync_to_disk(spec.output)           # durable before the manifest confirms it
         task = row["id"].decode()

@@ -249,14 +249,32 @@ def checksum(row, arrays) -> str:
     return h.hexdigest()
 
 
-def write_result(f, index, row, arrays):
-    """Write one task's row and arrays into their fixed places (independent I/O with mpio)."""
-    g = f[group_name(int(row["L"]))]
-    for name, a in arrays.items():
+def open_datasets(f):
+    """{path: h5py.Dataset} of every dataset of the file, opened in one fixed order.
+
+    With mpio, every rank opens the same datasets together once, right after the layout, and
+    writes through these handles: parallel HDF5 wants object opens and closes collective,
+    and a rank that opened (and closed) datasets on its own could leave its metadata cache,
+    and the file's end of allocation, different from the other ranks'.
+    """
+    paths = []
+    f.visititems(lambda name, obj: paths.append(name) if isinstance(obj, h5py.Dataset)
+                 else None)
+    return {p: f[p] for p in sorted(paths)}
+
+
+def write_result(datasets, index, row, arrays=None):
+    """Write one task's row and arrays into their fixed places (independent I/O with mpio).
+
+    ``datasets`` is :func:`open_datasets`' dict; ``arrays`` None writes the row alone (a
+    failed task).
+    """
+    group = group_name(int(row["L"]))
+    for name, a in (arrays or {}).items():
         place = int(row["map_row"]) if name == "broken_maps" else int(row["lrow"])
-        g[name][place] = a
+        datasets[f"{group}/{name}"][place] = a
     # The table row last: a row that says "done" implies its arrays were written before it.
-    f["tasks"][index] = row
+    datasets["tasks"][index] = row
 
 
 def read_result(f, index, row=None):
