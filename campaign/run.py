@@ -197,8 +197,10 @@ def _layout(f, comm, layout, plan, attrs):
     take a while), so a kill in between leaves identity rows a later run finds and uses.
     """
     resize_table(f, plan.n_existing + len(plan.new_rows))
+    tasks = f["tasks"]                  # opened by every rank alike; written by rank 0
     if comm.rank == 0 and len(plan.new_rows):
-        f["tasks"][plan.n_existing:] = plan.new_rows
+        tasks[plan.n_existing:] = plan.new_rows
+    del tasks
     f.flush()
     grow_groups(f, layout, plan.sizes)
     for key, value in attrs.items():
