@@ -9,7 +9,7 @@ from campaign.store import DONE, FORMAT
 
 _COLUMNS = ["gamma", "L", "N", "realization", "seed", "sigma_c", "broken_fraction",
             "n_avalanches", "final_avalanche_size", "largest_avalanche", "m0", "m1", "m2",
-            "largest_cluster", "lrow", "map_row", "wall_time"]
+            "largest_cluster", "method", "lrow", "map_row", "wall_time"]
 HISTOGRAMS = {"avalanche_size": "avalanche_size_hist",
               "avalanche_lifetime": "avalanche_lifetime_hist",
               "cluster_size": "cluster_size_hist"}
@@ -35,7 +35,7 @@ def open_campaign(path):
 
 def load_realizations(path) -> pd.DataFrame:
     """One row per finished task: gamma, L, N, realization, seed, sigma_c, broken_fraction,
-    n_avalanches, final_avalanche_size, largest_avalanche, m0, m1, m2, largest_cluster (and
+    n_avalanches, final_avalanche_size, largest_avalanche, m0, m1, m2, largest_cluster, method (and
     lrow, map_row, wall_time, which locate and time the task). Sorted by (L, gamma,
     realization). Raises CampaignFileError if no task is finished."""
     with open_campaign(path) as f:
@@ -47,7 +47,10 @@ def load_realizations(path) -> pd.DataFrame:
     done = table[table["status"] == DONE]
     if len(done) == 0:
         raise CampaignFileError(f"{path}: no finished task yet (run `fbm-campaign status`)")
-    df = pd.DataFrame({c: done[c] for c in _COLUMNS if c != "N"})
+    have = done.dtype.names
+    df = pd.DataFrame({c: done[c] for c in _COLUMNS if c in have})
+    # files written before the fast method existed have no method column: all direct
+    df["method"] = (df["method"].str.decode("ascii") if "method" in have else "direct")
     df["N"] = df["L"].astype(np.int64) ** 2
     df["L"] = df["L"].astype(np.int64)
     df["realization"] = df["realization"].astype(np.int64)

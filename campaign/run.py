@@ -46,6 +46,13 @@ def open_campaign_file(path, mode="r", **kwargs):
         f.close()
         raise CampaignError(f"{path}: not an fbmsweep campaign file (no format={FORMAT!r} "
                             "attribute)")
+    version = f.attrs.get("format_version")
+    if version != FORMAT_VERSION:
+        f.close()
+        raise CampaignError(
+            f"{path}: written in campaign format version {version}, this fbmsweep writes "
+            f"version {FORMAT_VERSION}; finish it with the fbmsweep that started it, or "
+            "write to a new output file (the analysis reads both)")
     return f
 
 

@@ -44,7 +44,8 @@ def run_task(row, spec, layout, rank):
         if row["id"].decode() in os.environ.get("FBMSWEEP_INJECT_FAILURE", "").split(","):
             raise RuntimeError("failure injected by FBMSWEEP_INJECT_FAILURE")
         real = sim.simulate(int(row["L"]), float(row["gamma"]), rho=spec.rho,
-                            sigma0=spec.sigma0, seed=int(row["seed"]))
+                            sigma0=spec.sigma0, seed=int(row["seed"]),
+                            method=spec.method)
         out, arrays = encode(row, real, layout, rank=rank, host=host)
         out["finished"] = time.time()
         return "done", out, arrays

@@ -34,6 +34,9 @@ class Spec:
     realizations : realizations per (gamma, L), numbered 0 .. realizations-1.
     maps : broken-fiber maps kept per (gamma, L): those of realizations 0 .. maps-1.
     stress : whether the avalanche-stress sequence of every task is kept.
+    method : the simulator's algorithm, "auto", "direct" or "fast" (``sim.simulate``). Not
+        part of the meaning: the methods agree up to floating-point rounding, and every
+        result row records the one that made it.
     """
 
     path: str
@@ -49,6 +52,7 @@ class Spec:
     realizations: int
     maps: int
     stress: bool
+    method: str = "auto"
 
     @property
     def sha256(self) -> str:
@@ -172,7 +176,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     if root is None:
         raise SpecError(f"{path}: the spec is empty")
     rd = _Reader(path)
-    top = rd.mapping(root, "", ("name", "output", "seed", "model", "grid", "record"),
+    top = rd.mapping(root, "", ("name", "output", "seed", "model", "grid", "record", "method"),
                      ("name", "output", "seed", "grid"))
     name = rd.scalar(top["name"], "name")
     if not isinstance(name, str) or not _NAME.match(name):
@@ -224,12 +228,20 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
             if not isinstance(stress, bool):
                 rd.fail(r["stress"], "record.stress", f"expected true or false, got {stress!r}")
 
+    method = "auto"
+    if "method" in top:
+        method = rd.scalar(top["method"], "method")
+        if method not in sim.METHODS:
+            rd.fail(top["method"], "method",
+                    f"expected one of {', '.join(sim.METHODS)}, got {method!r}")
+
     anchored = path != "<spec>"
     folder = os.path.dirname(os.path.abspath(path)) if anchored else os.getcwd()
     return Spec(path=os.path.abspath(path) if anchored else path, text=text,
                 name=name, output=os.path.normpath(os.path.join(folder, output)),
                 seed=seed, rho=rho, sigma0=sigma0, distribution=distribution,
-                gammas=gammas, Ls=Ls, realizations=realizations, maps=maps, stress=stress)
+                gammas=gammas, Ls=Ls, realizations=realizations, maps=maps, stress=stress,
+                method=method)
 
 
 def load_spec(path: str) -> Spec:

@@ -17,7 +17,7 @@ import h5py
 import numpy as np
 
 FORMAT = "fbmsweep-campaign"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the task table gained `method`
 
 PENDING, DONE, FAILED = 0, 1, 2
 STATUS_NAMES = {PENDING: "pending", DONE: "done", FAILED: "failed"}
@@ -29,7 +29,7 @@ TASK_DTYPE = np.dtype([
     ("lrow", "i8"), ("map_row", "i8"), ("status", "i1"),
     ("sigma_c", "f8"), ("broken_fraction", "f8"), ("n_avalanches", "i8"),
     ("final_avalanche_size", "i8"), ("largest_avalanche", "i8"),
-    ("m0", "i8"), ("m1", "i8"), ("m2", "i8"), ("largest_cluster", "i8"),
+    ("m0", "i8"), ("m1", "i8"), ("m2", "i8"), ("largest_cluster", "i8"), ("method", "S8"),
     ("checksum", "S16"),
     ("wall_time", "f8"), ("rank", "i4"), ("host", "S64"), ("finished", "f8"), ("error", "S256"),
 ])
@@ -203,6 +203,7 @@ def encode(row, real, layout, *, rank=0, host=""):
     row["largest_avalanche"] = int(sizes.max()) if len(sizes) else 0
     row["m0"], row["m1"], row["m2"] = real.m0, real.m1, real.m2
     row["largest_cluster"] = int(real.cluster_sizes[0]) if len(real.cluster_sizes) else 0
+    row["method"] = real.method.encode()
     row["wall_time"] = real.wall_time
     row["rank"] = rank
     row["host"] = _fit(host, 64)

@@ -4,7 +4,8 @@ Knows nothing of MPI, HDF5 or YAML: it turns (L, gamma, thresholds) into a
 :class:`Realization`.
 """
 from .clusters import label_clusters
-from .model import Realization, max_gamma, simulate, weibull_thresholds
+from .model import (METHODS, Realization, max_gamma, resolve_method, simulate,
+                    weibull_thresholds)
 
-__all__ = ["Realization", "label_clusters", "max_gamma", "simulate", "weibull_thresholds"]
+__all__ = ["METHODS", "Realization", "resolve_method", "label_clusters", "max_gamma", "simulate", "weibull_thresholds"]
 __version__ = "0.1.0"

@@ -15,6 +15,9 @@ def _parser():
     p.add_argument("--sigma0", type=float, default=1.0, help="Weibull scale (default 1)")
     p.add_argument("--seed", type=int, default=None,
                    help="threshold seed; the same seed gives the same realization bit for bit")
+    p.add_argument("--method", choices=("auto", "direct", "fast"), default="auto",
+                   help="algorithm: the O(N^2) direct method, the sub-quadratic fast one, or "
+                        "auto (the faster for this L; default)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object with the scalars and the arrays")
     return p
@@ -45,7 +48,7 @@ def _as_text(real):
         f"  clusters m0            {s['m0']}",
         f"  broken fibers m1       {s['m1']}",
         f"  mean cluster m2/m1     {s['m2_over_m1']:.4f}   (largest {s['largest_cluster']})",
-        f"  wall time              {s['wall_time']:.3f} s",
+        f"  wall time              {s['wall_time']:.3f} s   ({s['method']} method)",
     ])
 
 
@@ -54,7 +57,8 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     from . import simulate  # after parsing, so --help does not import numba
     try:
-        real = simulate(args.L, args.gamma, rho=args.rho, sigma0=args.sigma0, seed=args.seed)
+        real = simulate(args.L, args.gamma, rho=args.rho, sigma0=args.sigma0, seed=args.seed,
+                        method=args.method)
     except ValueError as exc:
         print(f"fbm-sim: error: {exc}", file=sys.stderr)
         return 2

@@ -9,6 +9,7 @@ from functools import lru_cache
 import numpy as np
 
 from .clusters import label_clusters
+from . import fast
 from .kernels import kernel_table, run_direct
 
 # Smallest kernel value we let the table hold: below it r**-gamma is subnormal or zero, and
@@ -44,6 +45,8 @@ class Realization:
         cluster included: m0 = number of clusters, m1 = broken fibers, m2/m1 = average size.
     wall_time : float
         Seconds spent in :func:`simulate` (thresholds, kernel table and clusters included).
+    method : str
+        The algorithm that produced it: "direct" or "fast" (see :func:`simulate`).
     """
 
     L: int
@@ -62,6 +65,7 @@ class Realization:
     m1: int
     m2: int
     wall_time: float = field(default=0.0)
+    method: str = "direct"
 
     @property
     def N(self) -> int:
@@ -90,7 +94,7 @@ class Realization:
             "m0": self.m0, "m1": self.m1, "m2": self.m2,
             "m2_over_m1": self.m2 / self.m1 if self.m1 else math.nan,
             "largest_cluster": int(self.cluster_sizes[0]) if len(self.cluster_sizes) else 0,
-            "wall_time": self.wall_time,
+            "wall_time": self.wall_time, "method": self.method,
         }
 
 
@@ -162,7 +166,30 @@ def _check_thresholds(L, thresholds):
     return th
 
 
-def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check=False):
+METHODS = ("auto", "direct", "fast")
+
+
+@lru_cache(maxsize=4)
+def _cached_fast(L, gamma):
+    R, B, pmax = fast.default_params(L, gamma)
+    return (R, B, pmax) + fast.fast_tables(L, gamma, R, B)
+
+
+def resolve_method(L, gamma, method="auto"):
+    """The algorithm :func:`simulate` runs for ``method`` at (L, gamma): "direct" or "fast".
+
+    "auto" picks the faster one as measured in ``bench/bench_fast.py``: the fast method from
+    L = ``sim.fast.AUTO_MIN_L`` up, the direct one below (where its O(N^2) is still cheap).
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    if method == "auto":
+        return "fast" if L >= fast.AUTO_MIN_L else "direct"
+    return method
+
+
+def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check=False,
+             method="auto"):
     """Load one bundle quasi-statically to global failure (SPEC, exactly).
 
     Parameters
@@ -179,7 +206,15 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
         Explicit thresholds sigma_th,i >= 0 in site order ``i = y*L + x``; overrides the draw.
     check : bool
         Verify load conservation after every parallel step (slower); raises RuntimeError if
-        the total load of the intact fibers drifts from F by more than 1e-10 relative.
+        the total load of the intact fibers drifts from F by more than 1e-10 relative. With
+        the fast method, also check every deferred fiber exactly against its bound (much
+        slower: for tests).
+    method : "auto", "direct" or "fast"
+        The direct method does O(N) work per failing fiber, exactly as SPEC reads; the fast
+        one (:mod:`sim.fast`) defers the far field and applies it by FFT. Both give the same
+        realization up to the order of floating-point additions (an avalanche could differ
+        only where two margins agree to ~1e-15). "auto" (see :func:`resolve_method`) picks
+        the faster; the result says which ran.
 
     Returns
     -------
@@ -196,8 +231,20 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
         raise ValueError("give either seed or thresholds, not both")
     else:
         th = _check_thresholds(L, thresholds)
-    sizes, lifetimes, stress, order, start, load_err = run_direct(
-        _cached_table(L, gamma), th, L, bool(check), False)
+    method = resolve_method(L, gamma, method)
+    if method == "direct":
+        sizes, lifetimes, stress, order, start, load_err = run_direct(
+            _cached_table(L, gamma), th, L, bool(check), False)
+    else:
+        R, B, pmax, kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = _cached_fast(L, gamma)
+        sizes, lifetimes, stress, order, start, load_err, counters = fast.run_fast(
+            th, L, _cached_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B, T, pmax,
+            far_scale, bool(check))
+        if check and counters[3]:
+            raise RuntimeError(f"fast method: {counters[3]} deferred fibers broke their bound")
+        if check and counters[4] > fast.Z_REL_TARGET:
+            raise RuntimeError(f"fast method: an intact sum was off by {counters[4]:.3g} "
+                               "relative")
     if check and load_err > 1e-10:
         raise RuntimeError(f"load conservation violated: relative drift {load_err:.3g}")
     n_before = int(start[-1])
@@ -213,4 +260,4 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
         avalanche_stress=stress[:-1], final_avalanche_size=int(sizes[-1]),
         broken=broken, cluster_sizes=csizes,
         m0=len(csizes), m1=int(csizes.sum()), m2=int((csizes * csizes).sum()),
-        wall_time=time.perf_counter() - t0)
+        wall_time=time.perf_counter() - t0, method=method)

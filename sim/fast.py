@@ -1,0 +1,509 @@
+"""The fast method: the same process as :func:`sim.kernels.run_direct`, sub-quadratic.
+
+Every failing fiber j sends c_j K(r_ij) to each intact fiber i, with c_j = sigma_j / Z_j. The
+kernel is split into three parts, K = Kmin + Knear + Kfar:
+
+* **uniform**: Kmin, the smallest kernel value on the torus, goes to every intact fiber alike.
+  It is a running offset ``E`` (with the quasi-static drive folded in), O(1) per failure.
+  At gamma = 0 this is the whole kernel: global load sharing costs O(1) per failure.
+* **near**: K - Kmin for 0 < r <= R, added at once to the ~pi R^2 fibers around j.
+* **far**: Kfar = K - Kmin for r > R, deferred. Failures whose far field is not yet applied are
+  *pending*; every so often a **flush** applies all of them at once with one FFT convolution
+  on the periodic lattice (Kfar is a function on the torus, so the circular convolution is the
+  exact sum, up to rounding).
+
+A fiber i carries sigma_i = th_i - m_i + E + far_i, where m_i is its margin (threshold minus the
+load applied so far) and far_i the pending far field. far_i is bounded by U_b, a sum over
+pending failures of c_p times the largest Kfar between p's block and i's block (the lattice is
+cut into B x B blocks): a fiber with m_i - U_b > E cannot be over its threshold. The fibers
+that could be (the *candidates*) carry far_i exactly, summed in pending order, and are the only
+ones ever examined one by one; the others are watched through the minimum margin of their
+block. The drive's minimum and every step's failures are found among the candidates.
+
+The intact sum Z_j = Kmin * n_intact + (near part, exact) + (far part) takes its far part from
+the last flush (an FFT convolution of the intact map with Kfar) minus the pending failures near
+j. Whenever that could have cost more than 1e-12 relative (the result is small against the
+flushed sum), Z_j is recomputed exactly in O(N), as the direct method does.
+
+Given the same thresholds, the process is the direct method's: same avalanches, same broken
+maps; the loads differ only in the order of their floating-point additions, so a decision
+could flip only where two margins agree to ~1e-15 (see the tests and ``bench/``).
+
+The flush runs scipy's FFT in object mode (``numba.objmode``); the rest is compiled. The
+FFT's rounding depends on the scipy build, so the fast method is reproducible bit for bit on
+a given installation, not across them (the direct method is, on any IEEE-754 machine).
+"""
+import math
+
+import numpy as np
+import scipy.fft
+from numba import njit, objmode
+
+from .kernels import _intact_sum, _intact_sum_compensated, _transfer
+
+# simulate(method="auto") runs the fast method from this size up (bench/bench_fast.py).
+AUTO_MIN_L = 129
+
+# A pending far field is bounded with the block-to-block table inflated by this much, so the
+# bound holds against the rounding of the two sums (each ~1e-16 per term).
+_BOUND_SLACK = 1e-9
+# Error of the FFT circular convolution against its largest possible output, far_scale
+# (measured at most 4.3e-16 on random intact maps at L = 257 and 1025, gamma 1 to 3; taken
+# as 1e-15). Where it could cost a failing fiber's intact sum more than Z_REL_TARGET
+# relative, the sum is recomputed exactly.
+_FFT_REL_ERR = 1e-15
+Z_REL_TARGET = 1e-12
+
+
+def _flush_py(cgrid, intact, m, zbase, kf_hat, L):
+    """Apply every pending far field (cgrid) to the margins; rebuild the far intact sums.
+
+    Both are circular convolutions with Kfar on the L x L torus. ``kf_hat`` is the transform
+    of Kfar either on the torus itself (shape (L, L//2+1)) or, where L has a large prime
+    factor and its FFT is slow, of Kfar unrolled onto an M x M grid with M >= 2L - 1 a fast
+    length, where the linear convolution of the zero-padded input equals the circular one.
+    """
+    M = kf_hat.shape[0]
+    x = np.zeros((2, L, L))
+    x[0] = cgrid.reshape(L, L)
+    x[1] = intact.reshape(L, L)
+    y = scipy.fft.irfft2(scipy.fft.rfft2(x, s=(M, M), axes=(1, 2), workers=1) * kf_hat,
+                         s=(M, M), axes=(1, 2), workers=1)
+    if M != L:
+        y = y[:, :L, :L]
+    m -= y[0].reshape(L * L)          # broken fibers stay at +inf
+    zbase[:] = y[1].reshape(L * L)
+
+
+def _largest_prime_factor(n):
+    p, f = 2, 1
+    while p * p <= n:
+        while n % p == 0:
+            n //= p
+            f = p
+        p += 1
+    return max(f, n)
+
+
+def _far_transform(far_grid, L):
+    """kf_hat for :func:`_flush_py`: on the torus, or unrolled onto a fast padded length."""
+    if L < 64 or _largest_prime_factor(L) <= 50:
+        return scipy.fft.rfft2(far_grid, workers=1)
+    M = scipy.fft.next_fast_len(2 * L - 1, real=True)
+    d = np.arange(M)
+    d = np.where(d < L, d, d - M)              # signed displacement, |d| <= L - 1 used
+    ext = far_grid[np.ix_(d % L, d % L)]
+    return scipy.fft.rfft2(ext, workers=1)
+
+
+@njit(cache=True, nogil=True)
+def _far_at(kfar, L, psy, psx, pc, q0, q1, i):
+    """sum over pending q in [q0, q1) of pc[q] * Kfar(r_{q,i}), in pending order."""
+    yi = i // L
+    xi = i - yi * L
+    s = 0.0
+    for q in range(q0, q1):
+        dy = yi - psy[q]
+        if dy < 0:
+            dy += L
+        s += pc[q] * kfar[dy, L - psx[q] + xi]
+    return s
+
+
+@njit(cache=True, nogil=True)
+def _kfar_sum(kfar, L, psy, psx, q0, q1, j):
+    """sum over q in [q0, q1) of Kfar(r_{q,j}): the far kernel of failures since the flush."""
+    yj = j // L
+    xj = j - yj * L
+    s = 0.0
+    for q in range(q0, q1):
+        dy = yj - psy[q]
+        if dy < 0:
+            dy += L
+        s += kfar[dy, L - psx[q] + xj]
+    return s
+
+
+@njit(cache=True, nogil=True)
+def _add_candidate(i, cand, pos, far, ncand, kfar, L, psy, psx, pc, P):
+    pos[i] = ncand
+    cand[ncand] = i
+    far[i] = _far_at(kfar, L, psy, psx, pc, 0, P, i)
+    return ncand + 1
+
+
+@njit(cache=True, nogil=True)
+def _remove_candidate(i, cand, pos, ncand):
+    k = pos[i]
+    last = cand[ncand - 1]
+    cand[k] = last
+    pos[last] = k
+    pos[i] = -1
+    return ncand - 1
+
+
+@njit(cache=True, nogil=True)
+def _scan_block(b, G, B, L, m, pos, cand, far, ncand, nbmin, U, limit, drive,
+                kfar, psy, psx, pc, P):
+    """Make a candidate of every intact non-candidate of block b with m_i - U_b <= limit.
+
+    With ``drive``, ``limit`` is the best exact value m_i - far_i found so far and falls as
+    better ones are added. Refreshes the block's minimum over its non-candidates.
+    Returns (ncand, limit).
+    """
+    by = b // G
+    bx = b - by * G
+    Ub = U[b]
+    nb = np.inf
+    for y in range(by * B, min((by + 1) * B, L)):
+        for x in range(bx * B, min((bx + 1) * B, L)):
+            i = y * L + x
+            mi = m[i]
+            if mi == np.inf or pos[i] >= 0:
+                continue
+            if mi - Ub <= limit:
+                ncand = _add_candidate(i, cand, pos, far, ncand, kfar, L, psy, psx, pc, P)
+                if drive:
+                    v = mi - far[i]
+                    if v < limit:
+                        limit = v
+            elif mi < nb:
+                nb = mi
+    nbmin[b] = nb
+    return ncand, limit
+
+
+@njit(cache=True, nogil=True)
+def _refresh_all_blocks(G, B, L, m, pos, nbmin):
+    """Every block's minimum margin over its intact non-candidates."""
+    for b in range(G * G):
+        by = b // G
+        bx = b - by * G
+        nb = np.inf
+        for y in range(by * B, min((by + 1) * B, L)):
+            for x in range(bx * B, min((bx + 1) * B, L)):
+                i = y * L + x
+                if pos[i] < 0 and m[i] < nb:
+                    nb = m[i]
+        nbmin[b] = nb
+
+
+@njit(cache=True)  # the object-mode block takes the GIL itself; run_fast releases it
+def _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos, far,
+           nbmin, G, B):
+    with objmode():
+        _flush_py(cgrid, intact, m, zbase, kf_hat, L)
+    for q in range(P):
+        cgrid[psite[q]] = 0.0
+    U[:] = 0.0
+    for k in range(ncand):
+        i = cand[k]
+        pos[i] = -1
+        far[i] = 0.0
+    _refresh_all_blocks(G, B, L, m, pos, nbmin)
+
+
+@njit(cache=True, nogil=True)
+def _collect(cand, ncand, m, far, E, out):
+    """The candidates over their threshold (m_i - far_i <= E), in site order."""
+    n = 0
+    for k in range(ncand):
+        i = cand[k]
+        if m[i] - far[i] <= E:
+            out[n] = i
+            n += 1
+    out[:n] = np.sort(out[:n])
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P):
+    """Assertion mode: every deferred fiber checked exactly. Returns (violations, load error).
+
+    A violation is a non-candidate whose exact pending far field exceeds its block's bound, or
+    that is over its threshold; the load error is |sum of intact loads - F| / F.
+    """
+    bad = 0
+    total = 0.0
+    for i in range(N):
+        if m[i] == np.inf:
+            continue
+        if pos[i] >= 0:
+            f = far[i]
+        else:
+            f = _far_at(kfar, L, psy, psx, pc, 0, P, i)
+            if f > U[blk[i]] or m[i] - f <= E:
+                bad += 1
+        total += th[i] - m[i] + E + f
+    err = abs(total - F) / F if F > 0.0 else abs(total)
+    return bad, err
+
+
+@njit(cache=True, nogil=True)
+def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T, pmax,
+             far_scale, check):
+    """Simulate one realization to global failure by the fast method (see the module doc).
+
+    Same returns as :func:`sim.kernels.run_direct`, and a tuple of counters: (flushes,
+    intact sums recomputed exactly, transfers made exactly, and with ``check``: deferred fibers found over their
+    bound or their threshold, the largest relative error of an intact sum).
+
+    ``check`` also audits, after every drive and step, every deferred fiber exactly
+    (O(N * pending)): for tests.
+    """
+    N = L * L
+    G = (L + B - 1) // B
+    has_far = far_scale > 0.0
+    m = th.copy()
+    intact = np.ones(N, dtype=np.uint8)
+    cgrid = np.zeros(N, dtype=np.float64)
+    zbase = np.full(N, far_scale)   # every fiber intact: the full far sum (Kfar(0) = 0)
+    psite = np.empty(N, dtype=np.int64)
+    psy = np.empty(N, dtype=np.int64)
+    psx = np.empty(N, dtype=np.int64)
+    pc = np.empty(N, dtype=np.float64)
+    cand = np.empty(N, dtype=np.int64)
+    pos = np.full(N, -1, dtype=np.int64)
+    far = np.zeros(N, dtype=np.float64)
+    blk = np.empty(N, dtype=np.int64)
+    for y in range(L):
+        for x in range(L):
+            blk[y * L + x] = (y // B) * G + x // B
+    U = np.zeros(G * G, dtype=np.float64)
+    nbmin = np.empty(G * G, dtype=np.float64)
+    wrap = np.empty(L + 2 * R, dtype=np.int64)
+    for k in range(L + 2 * R):
+        wrap[k] = (k - R) % L
+    failing = np.empty(N, dtype=np.int64)
+    loads = np.empty(N, dtype=np.float64)
+    order = np.empty(N, dtype=np.int64)
+    sizes = np.empty(N, dtype=np.int64)
+    lifetimes = np.empty(N, dtype=np.int64)
+    stress = np.empty(N, dtype=np.float64)
+    start = np.empty(N, dtype=np.int64)
+    nn = near_w.shape[0]
+    zguard = far_scale * _FFT_REL_ERR / Z_REL_TARGET
+    work_budget = 8.0 * N * math.log2(N)
+
+    E = 0.0          # uniform load per intact fiber: the drive plus every Kmin share
+    F = 0.0
+    n_intact = N
+    n_broken = 0
+    n_aval = 0
+    P = 0            # pending failures with known c: psite[:P], pc[:P]
+    zfrom = 0        # failures psite[zfrom:] are not in zbase (broken after the last flush)
+    ncand = 0
+    n_flush = 0
+    n_exact = 0
+    n_bad = 0
+    max_err = 0.0
+    max_zerr = 0.0
+    n_xfer = 0
+    kfar_max = kfar.max()
+    _refresh_all_blocks(G, B, L, m, pos, nbmin)
+    while n_intact > 0:
+        # ---- the drive: the smallest exact margin, among candidates and watched blocks
+        if has_far and P >= pmax:
+            _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos, far,
+                   nbmin, G, B)
+            n_flush += 1
+            P = 0
+            zfrom = 0
+            ncand = 0
+        best = np.inf
+        for k in range(ncand):
+            i = cand[k]
+            v = m[i] - far[i]
+            if v < best:
+                best = v
+        b0 = 0
+        lb0 = np.inf
+        for b in range(G * G):
+            lb = nbmin[b] - U[b]
+            if lb < lb0:
+                lb0 = lb
+                b0 = b
+        if lb0 <= best:
+            ncand, best = _scan_block(b0, G, B, L, m, pos, cand, far, ncand, nbmin, U, best,
+                                      True, kfar, psy, psx, pc, P)
+        for b in range(G * G):
+            if nbmin[b] - U[b] <= best:
+                ncand, best = _scan_block(b, G, B, L, m, pos, cand, far, ncand, nbmin, U,
+                                          best, True, kfar, psy, psx, pc, P)
+        F += (best - E) * n_intact
+        E = best
+        stress[n_aval] = F / N
+        start[n_aval] = n_broken
+        n_fail = _collect(cand, ncand, m, far, E, failing)
+        if check:
+            bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P)
+            n_bad += bad
+        size = 0
+        steps = 0
+        while n_fail > 0:
+            steps += 1
+            size += n_fail
+            for a in range(n_fail):
+                j = failing[a]
+                loads[a] = th[j] - m[j] + E + far[j]
+                m[j] = np.inf
+                intact[j] = 0
+                ncand = _remove_candidate(j, cand, pos, ncand)
+                order[n_broken] = j
+                n_broken += 1
+            n_intact -= n_fail
+            if n_intact == 0:
+                break
+            big = has_far and (P + n_fail > pmax or n_fail * (ncand + P) > work_budget)
+            if big:
+                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
+                       far, nbmin, G, B)
+                n_flush += 1
+                P = 0
+                ncand = 0
+                zfrom = n_fail
+            for a in range(n_fail):
+                j = failing[a]
+                q = P + a
+                psite[q] = j
+                psy[q] = j // L
+                psx[q] = j - (j // L) * L
+            # ---- intact sums, all after the whole step's failures are removed
+            for a in range(n_fail):
+                j = failing[a]
+                yj = psy[P + a]
+                xj = psx[P + a]
+                zn = 0.0
+                for k in range(nn):
+                    t = wrap[yj + near_dy[k] + R] * L + wrap[xj + near_dx[k] + R]
+                    if intact[t]:
+                        zn += near_w[k]
+                z = kmin * n_intact + zn
+                if has_far:
+                    z += zbase[j] - _kfar_sum(kfar, L, psy, psx, zfrom, P + n_fail, j)
+                    if z < zguard:
+                        z = _intact_sum(ktab, intact, L, yj, xj)
+                        n_exact += 1
+                if check:
+                    zx = _intact_sum_compensated(ktab, intact, L, yj, xj)
+                    max_zerr = max(max_zerr, abs(z - zx) / zx)
+                pc[P + a] = loads[a] / z
+            # ---- transfers: uniform and near now, far pending
+            refresh = False
+            for a in range(n_fail):
+                j = failing[a]
+                c = pc[P + a]
+                yj = psy[P + a]
+                xj = psx[P + a]
+                if has_far and c * kfar_max > loads[a]:
+                    # Z_j is below a single far kernel value (j has almost no intact
+                    # neighbour): c_j is so large that the FFT's rounding, relative to
+                    # c_j * max Kfar, would swamp the load it moves. Transfer it exactly.
+                    _transfer(ktab, m, L, yj, xj, c)
+                    pc[P + a] = 0.0      # stays listed: the intact sums still subtract it
+                    n_xfer += 1
+                    refresh = True
+                    continue
+                for k in range(nn):
+                    t = wrap[yj + near_dy[k] + R] * L + wrap[xj + near_dx[k] + R]
+                    mt = m[t] - c * near_w[k]
+                    m[t] = mt
+                    if pos[t] < 0 and mt < nbmin[blk[t]]:
+                        nbmin[blk[t]] = mt
+                E += c * kmin
+                if has_far:
+                    cgrid[j] = c
+                    if not big:
+                        U += c * T[blk[j]]
+                        for k in range(ncand):
+                            i = cand[k]
+                            dy = i // L - yj
+                            if dy < 0:
+                                dy += L
+                            far[i] += c * kfar[dy, L - xj + (i - (i // L) * L)]
+            P += n_fail
+            if refresh:
+                _refresh_all_blocks(G, B, L, m, pos, nbmin)
+            if big:
+                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
+                       far, nbmin, G, B)
+                n_flush += 1
+                P = 0
+                zfrom = 0
+                ncand = 0
+            # ---- the next step: promote what could be over threshold, then test exactly
+            for b in range(G * G):
+                if nbmin[b] - U[b] <= E:
+                    ncand, _ = _scan_block(b, G, B, L, m, pos, cand, far, ncand, nbmin, U, E,
+                                           False, kfar, psy, psx, pc, P)
+            n_fail = _collect(cand, ncand, m, far, E, failing)
+            if check:
+                bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P)
+                n_bad += bad
+                max_err = max(max_err, err)
+        sizes[n_aval] = size
+        lifetimes[n_aval] = steps
+        n_aval += 1
+    return (sizes[:n_aval].copy(), lifetimes[:n_aval].copy(), stress[:n_aval].copy(),
+            order, start[:n_aval].copy(), max_err, (n_flush, n_exact, n_xfer, n_bad, max_zerr))
+
+
+# ---------------------------------------------------------------------------- set-up
+
+
+def default_params(L, gamma):
+    """(R, B, pmax) for size L and exponent gamma: near radius, block side, flush interval."""
+    N = L * L
+    if gamma == 0.0:
+        return 0, max(2, int(round(math.sqrt(L)))), N
+    R = min(4, (L - 1) // 2)
+    B = max(2, int(round(math.sqrt(L))))
+    pmax = max(16, int(math.sqrt(N * math.log2(N))))
+    return R, B, pmax
+
+
+def _min_image(L):
+    d = np.arange(L)
+    return np.minimum(d, L - d).astype(np.float64)
+
+
+def fast_tables(L, gamma, R, B):
+    """Everything :func:`run_fast` needs that depends on (L, gamma, R, B) only."""
+    d = _min_image(L)
+    r = np.sqrt(d[:, None] ** 2 + d[None, :] ** 2)
+    with np.errstate(divide="ignore"):
+        k = np.where(r > 0.0, np.power(r, -float(gamma)), 0.0)
+    kmin = float(k[r > 0.0].min())
+    far_grid = np.where(r > R, k - kmin, 0.0)
+    far_grid[0, 0] = 0.0
+    kfar = np.ascontiguousarray(np.concatenate([far_grid, far_grid], axis=1))
+    kf_hat = _far_transform(far_grid, L)
+    far_scale = float(far_grid.sum())   # the largest far intact sum, every fiber intact
+
+    # near offsets, in a fixed order (row by row)
+    dy, dx = np.mgrid[-R:R + 1, -R:R + 1]
+    rr = np.sqrt(dy ** 2 + dx ** 2)
+    sel = (rr > 0) & (rr <= R)
+    near_dy = np.ascontiguousarray(dy[sel].astype(np.int64))
+    near_dx = np.ascontiguousarray(dx[sel].astype(np.int64))
+    near_w = np.ascontiguousarray(np.power(rr[sel], -float(gamma)) - kmin)
+
+    # block-to-block bound of Kfar: the nearest two sites of the blocks, on each axis
+    G = (L + B - 1) // B
+    rows = np.arange(L) // B
+    dmin = np.full((G, G), np.inf)
+    for a in range(G):
+        ya = np.flatnonzero(rows == a)
+        for b in range(G):
+            yb = np.flatnonzero(rows == b)
+            dd = np.abs(ya[:, None] - yb[None, :])
+            dmin[a, b] = np.minimum(dd, L - dd).min()
+    rnext = float(r[r > R].min()) if np.any(r > R) else np.inf
+    dist = np.sqrt(dmin[:, None, :, None] ** 2 + dmin[None, :, None, :] ** 2)  # [ay,ax,by,bx]
+    with np.errstate(divide="ignore"):
+        bound = np.power(np.maximum(dist, rnext), -float(gamma)) - kmin
+    bound = np.maximum(bound, 0.0) * (1.0 + _BOUND_SLACK)
+    T = np.ascontiguousarray(bound.reshape(G * G, G * G))
+    if far_scale == 0.0:
+        T[:] = 0.0
+    return kmin, kfar, kf_hat, far_scale, near_dy, near_dx, near_w, T

@@ -1,0 +1,121 @@
+"""The fast method (sim.fast) against the direct method, the reference and its own bound."""
+import numpy as np
+import pytest
+
+import reference
+import sim
+from sim import fast
+from sim.kernels import kernel_table, run_direct
+
+GAMMAS = [0.0, 0.5, 1.0, 1.5, 2.2, 3.0, 9.0, 30.0]
+
+
+def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True):
+    R0, B0, p0 = fast.default_params(L, gamma)
+    R = (R0 if R is None else R) if gamma > 0 else 0
+    B = B0 if B is None else B
+    pmax = p0 if pmax is None else pmax
+    kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B)
+    return fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
+                         T, pmax, far_scale, check)
+
+
+def _assert_same_process(f, d):
+    """Same avalanches (catastrophic included), same failure order, stresses to 1e-10."""
+    np.testing.assert_array_equal(f[0], d[0])
+    np.testing.assert_array_equal(f[1], d[1])
+    np.testing.assert_allclose(f[2], d[2], rtol=1e-10, atol=0)
+    np.testing.assert_array_equal(f[3], d[3])
+    np.testing.assert_array_equal(f[4], d[4])
+
+
+def _assert_audit_clean(f):
+    flushes, exact, xfer, bad, zerr = f[6]
+    assert bad == 0                          # no deferred fiber over its bound or threshold
+    assert zerr <= fast.Z_REL_TARGET         # every intact sum to 1e-12 relative
+    assert f[5] < 1e-10                      # load conserved through every step
+
+
+@pytest.mark.parametrize("gamma", GAMMAS)
+@pytest.mark.parametrize("L", [4, 7, 11, 15])
+def test_same_as_direct_with_frequent_flushes(L, gamma):
+    # Tiny blocks, a short pending list: every path (drive flush, big-step flushes, block
+    # promotion, the exact fallback of the intact sum) runs many times per realization.
+    for seed in range(3):
+        th = sim.weibull_thresholds(L, 2.0, seed=100 * L + seed)
+        d = run_direct(kernel_table(L, gamma), th, L, False, False)
+        f = _run_fast(th, L, gamma, R=min(2, (L - 1) // 2), B=3, pmax=5)
+        _assert_same_process(f, d)
+        _assert_audit_clean(f)
+        if gamma > 0 and L >= 11:
+            assert f[6][0] > 0               # flushes happened
+
+
+@pytest.mark.parametrize("gamma", [0.0, 1.0, 2.2, 3.0, 9.0])
+@pytest.mark.parametrize("L", [33, 67])
+def test_same_as_direct_default_parameters(L, gamma):
+    # L = 67 is prime: the flush convolves on a zero-padded fast length instead of the torus.
+    for seed in range(2):
+        th = sim.weibull_thresholds(L, 2.0, seed=seed)
+        d = run_direct(kernel_table(L, gamma), th, L, False, False)
+        f = _run_fast(th, L, gamma, check=seed == 0)
+        _assert_same_process(f, d)
+        if seed == 0:
+            _assert_audit_clean(f)
+
+
+@pytest.mark.parametrize("gamma", [0.0, 2.2, 9.0])
+def test_matches_reference(gamma):
+    for L in (5, 8, 15):
+        th = sim.weibull_thresholds(L, 2.0, seed=L)
+        real = sim.simulate(L, gamma, thresholds=th, method="fast", check=True)
+        ref = reference.simulate(th, L, gamma)
+        assert real.method == "fast"
+        np.testing.assert_array_equal(real.avalanche_sizes, ref["sizes"][:-1])
+        np.testing.assert_array_equal(real.avalanche_lifetimes, ref["lifetimes"][:-1])
+        assert real.sigma_c == pytest.approx(ref["stress"][-1], rel=1e-10, abs=0)
+        np.testing.assert_array_equal(real.broken, ref["broken"])
+
+
+@pytest.mark.parametrize("L", [65, 129])
+def test_gls_exact_formula(L):
+    th = sim.weibull_thresholds(L, 2.0, seed=4)
+    real = sim.simulate(L, 0.0, thresholds=th, method="fast")
+    assert real.sigma_c == pytest.approx(reference.gls_sigma_c(th), rel=1e-10, abs=0)
+
+
+@pytest.mark.parametrize("gamma", [9.0, 30.0])
+def test_large_gamma_against_compensated_direct(gamma):
+    """Where intact sums are tiny: the guard must recompute them exactly."""
+    L = 97
+    th = sim.weibull_thresholds(L, 2.0, seed=1)
+    table = kernel_table(L, gamma)
+    exact = run_direct(table, th, L, False, True)
+    f = _run_fast(th, L, gamma, check=False)
+    _assert_same_process(f, exact)
+    assert 0.1 < f[2][-1] < 0.5
+
+
+def test_ties_fail_in_the_same_step():
+    L = 6
+    th = np.full(L * L, 0.75)
+    real = sim.simulate(L, 1.0, thresholds=th, method="fast")
+    assert real.sigma_c == 0.75 and real.n_avalanches == 0
+    assert real.final_avalanche_size == L * L
+
+
+def test_method_choice():
+    assert sim.resolve_method(17, 2.2) == "direct"
+    assert sim.resolve_method(fast.AUTO_MIN_L, 2.2) == "fast"
+    assert sim.resolve_method(17, 2.2, "fast") == "fast"
+    assert sim.simulate(9, 2.2, seed=1).method == "direct"
+    with pytest.raises(ValueError, match="method must be one of"):
+        sim.simulate(9, 2.2, seed=1, method="fft")
+
+
+def test_fast_is_reproducible_bit_for_bit():
+    a = sim.simulate(33, 2.2, seed=5, method="fast")
+    b = sim.simulate(33, 2.2, seed=5, method="fast")
+    assert a.sigma_c == b.sigma_c
+    np.testing.assert_array_equal(a.avalanche_stress, b.avalanche_stress)
+    np.testing.assert_array_equal(a.broken, b.broken)
