@@ -58,42 +58,14 @@ Z_REL_TARGET = 1e-12
 def _flush_py(cgrid, intact, m, zbase, kf_hat, L):
     """Apply every pending far field (cgrid) to the margins; rebuild the far intact sums.
 
-    Both are circular convolutions with Kfar on the L x L torus. ``kf_hat`` is the transform
-    of Kfar either on the torus itself (shape (L, L//2+1)) or, where L has a large prime
-    factor and its FFT is slow, of Kfar unrolled onto an M x M grid with M >= 2L - 1 a fast
-    length, where the linear convolution of the zero-padded input equals the circular one.
+    Both are circular convolutions with Kfar on the L x L torus, by real FFTs.
     """
-    M = kf_hat.shape[0]
-    x = np.zeros((2, L, L))
-    x[0] = cgrid.reshape(L, L)
-    x[1] = intact.reshape(L, L)
-    y = scipy.fft.irfft2(scipy.fft.rfft2(x, s=(M, M), axes=(1, 2), workers=1) * kf_hat,
-                         s=(M, M), axes=(1, 2), workers=1)
-    if M != L:
-        y = y[:, :L, :L]
-    m -= y[0].reshape(L * L)          # broken fibers stay at +inf
-    zbase[:] = y[1].reshape(L * L)
-
-
-def _largest_prime_factor(n):
-    p, f = 2, 1
-    while p * p <= n:
-        while n % p == 0:
-            n //= p
-            f = p
-        p += 1
-    return max(f, n)
-
-
-def _far_transform(far_grid, L):
-    """kf_hat for :func:`_flush_py`: on the torus, or unrolled onto a fast padded length."""
-    if L < 64 or _largest_prime_factor(L) <= 50:
-        return scipy.fft.rfft2(far_grid, workers=1)
-    M = scipy.fft.next_fast_len(2 * L - 1, real=True)
-    d = np.arange(M)
-    d = np.where(d < L, d, d - M)              # signed displacement, |d| <= L - 1 used
-    ext = far_grid[np.ix_(d % L, d % L)]
-    return scipy.fft.rfft2(ext, workers=1)
+    c_hat = scipy.fft.rfft2(cgrid.reshape(L, L), workers=1)
+    i_hat = scipy.fft.rfft2(intact.reshape(L, L).astype(np.float64), workers=1)
+    c_hat *= kf_hat
+    i_hat *= kf_hat
+    m -= scipy.fft.irfft2(c_hat, s=(L, L), workers=1).reshape(L * L)  # broken stay at +inf
+    zbase[:] = scipy.fft.irfft2(i_hat, s=(L, L), workers=1).reshape(L * L)
 
 
 @njit(cache=True, nogil=True)
@@ -103,10 +75,9 @@ def _far_at(kfar, L, psy, psx, pc, q0, q1, i):
     xi = i - yi * L
     s = 0.0
     for q in range(q0, q1):
-        dy = yi - psy[q]
-        if dy < 0:
-            dy += L
-        s += pc[q] * kfar[dy, L - psx[q] + xi]
+        dy = abs(yi - psy[q])
+        dx = abs(xi - psx[q])
+        s += pc[q] * kfar[min(dy, L - dy), min(dx, L - dx)]
     return s
 
 
@@ -117,18 +88,34 @@ def _kfar_sum(kfar, L, psy, psx, q0, q1, j):
     xj = j - yj * L
     s = 0.0
     for q in range(q0, q1):
-        dy = yj - psy[q]
-        if dy < 0:
-            dy += L
-        s += kfar[dy, L - psx[q] + xj]
+        dy = abs(yj - psy[q])
+        dx = abs(xj - psx[q])
+        s += kfar[min(dy, L - dy), min(dx, L - dx)]
     return s
 
 
 @njit(cache=True, nogil=True)
-def _add_candidate(i, cand, pos, far, ncand, kfar, L, psy, psx, pc, P):
+def _add_candidate(i, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc, P, zfrom):
+    """Watch fiber i exactly: its pending far field, and (for its intact sum, should it fail)
+    the far kernel of the failures since the last flush, both in one pass, in pending order."""
     pos[i] = ncand
     cand[ncand] = i
-    far[i] = _far_at(kfar, L, psy, psx, pc, 0, P, i)
+    yi = i // L
+    xi = i - yi * L
+    f = 0.0
+    for q in range(zfrom):
+        dy = abs(yi - psy[q])
+        dx = abs(xi - psx[q])
+        f += pc[q] * kfar[min(dy, L - dy), min(dx, L - dx)]
+    z = 0.0
+    for q in range(zfrom, P):
+        dy = abs(yi - psy[q])
+        dx = abs(xi - psx[q])
+        k = kfar[min(dy, L - dy), min(dx, L - dx)]
+        f += pc[q] * k
+        z += k
+    far[i] = f
+    zs[i] = z
     return ncand + 1
 
 
@@ -143,30 +130,47 @@ def _remove_candidate(i, cand, pos, ncand):
 
 
 @njit(cache=True, nogil=True)
-def _scan_block(b, G, B, L, m, pos, cand, far, ncand, nbmin, U, limit, drive,
-                kfar, psy, psx, pc, P):
+def _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U, limit, drive,
+                kfar, psy, psx, pc, P, zfrom):
     """Make a candidate of every intact non-candidate of block b with m_i - U_b <= limit.
 
-    With ``drive``, ``limit`` is the best exact value m_i - far_i found so far and falls as
-    better ones are added. Refreshes the block's minimum over its non-candidates.
+    With ``drive``, ``limit`` is the best exact value m_i - far_i found so far: the block's
+    smallest margin is made a candidate first (it may lower the limit), then every fiber that
+    could still beat the limit. Refreshes the block's minimum over its non-candidates.
     Returns (ncand, limit).
     """
     by = b // G
     bx = b - by * G
+    y0, y1 = by * B, min((by + 1) * B, L)
+    x0, x1 = bx * B, min((bx + 1) * B, L)
     Ub = U[b]
+    if drive:
+        first = -1
+        mfirst = np.inf
+        for y in range(y0, y1):
+            for x in range(x0, x1):
+                i = y * L + x
+                if pos[i] < 0 and m[i] < mfirst:
+                    mfirst = m[i]
+                    first = i
+        if first < 0:
+            nbmin[b] = np.inf
+            return ncand, limit
+        ncand = _add_candidate(first, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc, P,
+                               zfrom)
+        limit = min(limit, mfirst - far[first])
     nb = np.inf
-    for y in range(by * B, min((by + 1) * B, L)):
-        for x in range(bx * B, min((bx + 1) * B, L)):
+    for y in range(y0, y1):
+        for x in range(x0, x1):
             i = y * L + x
             mi = m[i]
             if mi == np.inf or pos[i] >= 0:
                 continue
             if mi - Ub <= limit:
-                ncand = _add_candidate(i, cand, pos, far, ncand, kfar, L, psy, psx, pc, P)
+                ncand = _add_candidate(i, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc,
+                                       P, zfrom)
                 if drive:
-                    v = mi - far[i]
-                    if v < limit:
-                        limit = v
+                    limit = min(limit, mi - far[i])
             elif mi < nb:
                 nb = mi
     nbmin[b] = nb
@@ -264,7 +268,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     pc = np.empty(N, dtype=np.float64)
     cand = np.empty(N, dtype=np.int64)
     pos = np.full(N, -1, dtype=np.int64)
-    far = np.zeros(N, dtype=np.float64)
+    far = np.zeros(N, dtype=np.float64)   # candidates: exact pending far field
+    zs = np.zeros(N, dtype=np.float64)    # candidates: sum of Kfar over failures since flush
     blk = np.empty(N, dtype=np.int64)
     for y in range(L):
         for x in range(L):
@@ -324,12 +329,12 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 lb0 = lb
                 b0 = b
         if lb0 <= best:
-            ncand, best = _scan_block(b0, G, B, L, m, pos, cand, far, ncand, nbmin, U, best,
-                                      True, kfar, psy, psx, pc, P)
+            ncand, best = _scan_block(b0, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U,
+                                      best, True, kfar, psy, psx, pc, P, zfrom)
         for b in range(G * G):
             if nbmin[b] - U[b] <= best:
-                ncand, best = _scan_block(b, G, B, L, m, pos, cand, far, ncand, nbmin, U,
-                                          best, True, kfar, psy, psx, pc, P)
+                ncand, best = _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U,
+                                          best, True, kfar, psy, psx, pc, P, zfrom)
         F += (best - E) * n_intact
         E = best
         stress[n_aval] = F / N
@@ -354,14 +359,17 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             n_intact -= n_fail
             if n_intact == 0:
                 break
-            big = has_far and (P + n_fail > pmax or n_fail * (ncand + P) > work_budget)
-            if big:
+            pre = has_far and P + n_fail - zfrom > pmax
+            if pre:
+                # too many failures since the intact sums were flushed: flush them first
                 _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
                        far, nbmin, G, B)
                 n_flush += 1
                 P = 0
                 ncand = 0
                 zfrom = n_fail
+            # a step too large to carry as pending: flush its far field right after it
+            big = has_far and (P + n_fail > pmax or n_fail * (ncand + G * G) > work_budget)
             for a in range(n_fail):
                 j = failing[a]
                 q = P + a
@@ -380,7 +388,13 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                         zn += near_w[k]
                 z = kmin * n_intact + zn
                 if has_far:
-                    z += zbase[j] - _kfar_sum(kfar, L, psy, psx, zfrom, P + n_fail, j)
+                    # the failures since the flush: those of earlier steps were summed while
+                    # j was a candidate, this step's are summed here (none after a flush
+                    # in this step: zbase already knows them)
+                    if pre:
+                        z += zbase[j]
+                    else:
+                        z += zbase[j] - (zs[j] + _kfar_sum(kfar, L, psy, psx, P, P + n_fail, j))
                     if z < zguard:
                         z = _intact_sum(ktab, intact, L, yj, xj)
                         n_exact += 1
@@ -400,28 +414,32 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                     # neighbour): c_j is so large that the FFT's rounding, relative to
                     # c_j * max Kfar, would swamp the load it moves. Transfer it exactly.
                     _transfer(ktab, m, L, yj, xj, c)
+                    c = 0.0
                     pc[P + a] = 0.0      # stays listed: the intact sums still subtract it
                     n_xfer += 1
                     refresh = True
-                    continue
-                for k in range(nn):
-                    t = wrap[yj + near_dy[k] + R] * L + wrap[xj + near_dx[k] + R]
-                    mt = m[t] - c * near_w[k]
-                    m[t] = mt
-                    if pos[t] < 0 and mt < nbmin[blk[t]]:
-                        nbmin[blk[t]] = mt
-                E += c * kmin
+                else:
+                    for k in range(nn):
+                        t = wrap[yj + near_dy[k] + R] * L + wrap[xj + near_dx[k] + R]
+                        mt = m[t] - c * near_w[k]
+                        m[t] = mt
+                        if pos[t] < 0 and mt < nbmin[blk[t]]:
+                            nbmin[blk[t]] = mt
+                    E += c * kmin
                 if has_far:
                     cgrid[j] = c
                     if not big:
                         U += c * T[blk[j]]
                         for k in range(ncand):
                             i = cand[k]
-                            dy = i // L - yj
-                            if dy < 0:
-                                dy += L
-                            far[i] += c * kfar[dy, L - xj + (i - (i // L) * L)]
-            P += n_fail
+                            yi = i // L
+                            dy = abs(yi - yj)
+                            dx = abs(i - yi * L - xj)
+                            kk = kfar[min(dy, L - dy), min(dx, L - dx)]
+                            far[i] += c * kk
+                            zs[i] += kk
+            if has_far:          # without a far field nothing is ever pending
+                P += n_fail
             if refresh:
                 _refresh_all_blocks(G, B, L, m, pos, nbmin)
             if big:
@@ -434,8 +452,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             # ---- the next step: promote what could be over threshold, then test exactly
             for b in range(G * G):
                 if nbmin[b] - U[b] <= E:
-                    ncand, _ = _scan_block(b, G, B, L, m, pos, cand, far, ncand, nbmin, U, E,
-                                           False, kfar, psy, psx, pc, P)
+                    ncand, _ = _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U,
+                                           E, False, kfar, psy, psx, pc, P, zfrom)
             n_fail = _collect(cand, ncand, m, far, E, failing)
             if check:
                 bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P)
@@ -476,8 +494,9 @@ def fast_tables(L, gamma, R, B):
     kmin = float(k[r > 0.0].min())
     far_grid = np.where(r > R, k - kmin, 0.0)
     far_grid[0, 0] = 0.0
-    kfar = np.ascontiguousarray(np.concatenate([far_grid, far_grid], axis=1))
-    kf_hat = _far_transform(far_grid, L)
+    h = L // 2 + 1
+    kfar = np.ascontiguousarray(far_grid[:h, :h])  # Kfar(|dy|, |dx|), minimum image folded
+    kf_hat = scipy.fft.rfft2(far_grid, workers=1)
     far_scale = float(far_grid.sum())   # the largest far intact sum, every fiber intact
 
     # near offsets, in a fixed order (row by row)

@@ -3,6 +3,7 @@ import hashlib
 import json
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -85,6 +86,7 @@ def test_rows_equal_the_simulator_alone(reference):
         for r in range(3):
             sel = table[(table["L"] == L) & (table["realization"] == r)]
             assert len(set(sel["seed"].tolist())) == 1
+    assert set(table["method"].tolist()) == {b"direct"}   # method auto, small L
     # fbm-sim with a row's seed reproduces the row bit for bit.
     row = table[-1]
     p = subprocess.run([sys.executable, "-m", "sim", "--L", str(row["L"]), "--gamma",
@@ -388,3 +390,26 @@ def test_torn_manifest_line(tmp_path, reference):
     events = read_events(out + ".manifest")
     assert sum(e["event"] == "done" for e in events) == 18     # none swallowed by the torn line
     run_campaign_cli("verify", out, check=0)
+
+
+def test_method_fast_is_recorded_and_reproducible(tmp_path):
+    spec = write_spec(str(tmp_path), extra="method: fast\n")
+    run_campaign_cli("run", spec, check=0)
+    with h5py.File(str(tmp_path / "t.h5"), "r") as f:
+        table = f["tasks"][:]
+    assert set(table["method"].tolist()) == {b"fast"}
+    for row in table[::5]:
+        real = sim.simulate(int(row["L"]), float(row["gamma"]), seed=int(row["seed"]),
+                            method="fast")
+        assert row["sigma_c"] == real.sigma_c and row["m2"] == real.m2
+
+
+def test_older_format_version_is_refused(tmp_path, reference):
+    out = str(tmp_path / "t.h5")
+    shutil.copy(reference, out)
+    with h5py.File(out, "r+") as f:
+        f.attrs["format_version"] = 1
+    before = pathlib.Path(out).read_bytes()
+    p = run_campaign_cli("run", write_spec(str(tmp_path)), check=2)
+    assert "campaign format version 1" in p.stderr
+    assert pathlib.Path(out).read_bytes() == before

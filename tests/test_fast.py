@@ -54,7 +54,7 @@ def test_same_as_direct_with_frequent_flushes(L, gamma):
 @pytest.mark.parametrize("gamma", [0.0, 1.0, 2.2, 3.0, 9.0])
 @pytest.mark.parametrize("L", [33, 67])
 def test_same_as_direct_default_parameters(L, gamma):
-    # L = 67 is prime: the flush convolves on a zero-padded fast length instead of the torus.
+    # L = 67 is prime: the FFT of the flush takes pocketfft's Bluestein path.
     for seed in range(2):
         th = sim.weibull_thresholds(L, 2.0, seed=seed)
         d = run_direct(kernel_table(L, gamma), th, L, False, False)

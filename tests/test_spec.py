@@ -40,7 +40,10 @@ def test_gamma_range_is_inclusive_and_canonical():
 
 def test_defaults():
     s = parse_spec("name: a\noutput: a.h5\nseed: 1\ngrid: {gamma: [1], L: [5], realizations: 1}\n")
-    assert (s.rho, s.sigma0, s.maps, s.stress) == (2.0, 1.0, 0, True)
+    assert (s.rho, s.sigma0, s.maps, s.stress, s.method) == (2.0, 1.0, 0, True, "auto")
+    s = parse_spec("name: a\noutput: a.h5\nseed: 1\nmethod: fast\n"
+                   "grid: {gamma: [1], L: [5], realizations: 1}\n")
+    assert s.method == "fast" and "method" not in s.meaning()
 
 
 def test_seeds_common_across_gamma_and_distinct():
@@ -81,6 +84,7 @@ def test_seeds_common_across_gamma_and_distinct():
     (("output: quick.h5", "output: quick.txt"), 2, "output: expected a .h5"),
     (("name: quick", "name: 'two words'"), 1, "name: expected a word"),
     (("seed: 2002\n", ""), 1, "seed: missing"),
+    (("seed: 2002", "seed: 2002\nmethod: fft"), 4, "method: expected one of auto, direct, fast"),
     (("  L: [17, 33]", "  L: [17, 33"), 8, "not valid YAML"),
 ])
 def test_errors_name_key_and_line(tmp_path, edit, line, words):

@@ -1,0 +1,157 @@
+"""Benchmark of the fast method (sim.fast) against the direct method, one core.
+
+1. Speed: for each (L, gamma), the median wall time of a realization by each method on the
+   same thresholds (tables built outside the timing, as ``simulate`` caches them), the
+   speed-up, and whether the two gave the same avalanche sequence and failure order.
+2. Memory: the peak resident memory of a fresh process running one fast realization at the
+   largest L (``--memory-L``), against one that only imports and builds the thresholds.
+3. Agreement: over many seeds at small L, how often the two methods' avalanche sequences
+   differ at all (a decision flipped by rounding), and at L = 257 the two sigma_c samples
+   side by side (largest relative difference, two-sample KS test).
+
+    .venv/bin/python bench/bench_fast.py                 # L = 65 ... 513 (about 15 minutes)
+    .venv/bin/python bench/bench_fast.py --L 1025 --gamma 2.2 --repeats 1 --no-agreement
+"""
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+import scipy.stats
+
+sys.path.insert(0, os.path.dirname(__file__))
+from bench_sim import machine  # noqa: E402
+
+import sim  # noqa: E402
+from sim import fast  # noqa: E402
+from sim.kernels import kernel_table, run_direct  # noqa: E402
+from sim.model import _cached_fast  # noqa: E402
+
+
+def run_fast(th, L, gamma):
+    R, B, pmax, kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = _cached_fast(L, gamma)
+    return fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
+                         T, pmax, far_scale, False)
+
+
+def timed(fn, repeats):
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def same(a, b):
+    return all(np.array_equal(x, y) for x, y in ((a[0], b[0]), (a[1], b[1]), (a[3], b[3])))
+
+
+def speed(args):
+    print(f"## speed: median of {args.repeats} (direct: {args.direct_repeats}), one core\n")
+    print("| L | gamma | direct s | fast s | speed-up | same sequence | flushes | "
+          "exact Z / transfers |")
+    print("|---:|---:|---:|---:|---:|:---:|---:|---:|")
+    for L in args.L:
+        th = sim.weibull_thresholds(L, 2.0, seed=L)
+        for gamma in args.gamma:
+            table = kernel_table(L, gamma)
+            _cached_fast(L, gamma)
+            t_fast, f = timed(lambda: run_fast(th, L, gamma), args.repeats)
+            if L <= args.direct_max_L:
+                t_dir, d = timed(lambda: run_direct(table, th, L, False, False),
+                                 args.direct_repeats)
+                ratio, agree = f"{t_dir / t_fast:.1f}", "yes" if same(f, d) else "**no**"
+                t_dir = f"{t_dir:.3f}"
+            else:
+                t_dir, ratio, agree = "-", "-", "-"
+            flushes, exact, xfer = f[6][:3]
+            print(f"| {L} | {gamma:g} | {t_dir} | {t_fast:.3f} | {ratio} | {agree} | "
+                  f"{flushes} | {exact} / {xfer} |", flush=True)
+    print()
+
+
+_MEM_SCRIPT = """
+import resource, sys
+import sim
+L, gamma, run = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3] == "1"
+th = sim.weibull_thresholds(L, 2.0, seed=1)
+if run:
+    sim.simulate(L, gamma, thresholds=th, method="fast")
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def memory(args):
+    L, gamma = args.memory_L, 2.2
+    kib = [int(subprocess.run([sys.executable, "-c", _MEM_SCRIPT, str(L), str(gamma), run],
+                              check=True, capture_output=True, text=True).stdout)
+           for run in ("0", "1")]
+    print(f"## memory: one fast realization, L = {L}, gamma = {gamma:g}\n")
+    print(f"peak resident memory {kib[1] / 2**20:.2f} GiB (a process that only builds the "
+          f"thresholds: {kib[0] / 2**20:.2f} GiB)\n")
+
+
+def agreement(args):
+    print(f"## agreement: {args.seeds} seeds per cell, same thresholds for both methods\n")
+    print("| L | gamma | sequences that differ |")
+    print("|---:|---:|---:|")
+    for L in (17, 33, 65):
+        for gamma in (0.0, 1.0, 2.2, 3.0, 9.0):
+            table = kernel_table(L, gamma)
+            differ = 0
+            for seed in range(args.seeds):
+                th = sim.weibull_thresholds(L, 2.0, seed=seed)
+                differ += not same(run_fast(th, L, gamma),
+                                   run_direct(table, th, L, False, False))
+            print(f"| {L} | {gamma:g} | {differ} of {args.seeds} |", flush=True)
+    print()
+    L, gamma = 257, 2.2
+    table = kernel_table(L, gamma)
+    a, b, differ = [], [], 0
+    for seed in range(args.dist_seeds):
+        th = sim.weibull_thresholds(L, 2.0, seed=seed)
+        f, d = run_fast(th, L, gamma), run_direct(table, th, L, False, False)
+        a.append(f[2][-1])
+        b.append(d[2][-1])
+        differ += not same(f, d)
+    a, b = np.array(a), np.array(b)
+    ks = scipy.stats.ks_2samp(a, b)
+    print(f"sigma_c at L = {L}, gamma = {gamma:g}, {args.dist_seeds} seeds: fast "
+          f"{a.mean():.6f} +- {a.std(ddof=1) / np.sqrt(len(a)):.6f}, direct "
+          f"{b.mean():.6f} +- {b.std(ddof=1) / np.sqrt(len(b)):.6f}; largest relative "
+          f"difference of a pair {np.max(np.abs(a - b) / b):.2e}; sequences that differ "
+          f"{differ}; KS two-sample p = {ks.pvalue:.3f}\n")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--L", type=int, nargs="+", default=[65, 129, 257, 513])
+    p.add_argument("--gamma", type=float, nargs="+", default=[0.0, 1.0, 2.2, 3.0, 9.0])
+    p.add_argument("--repeats", type=int, default=3, help="repeats of the fast method")
+    p.add_argument("--direct-repeats", type=int, default=3)
+    p.add_argument("--direct-max-L", type=int, default=1025,
+                   help="time the direct method up to this L only")
+    p.add_argument("--memory-L", type=int, default=1025)
+    p.add_argument("--seeds", type=int, default=50, help="seeds per cell of the agreement table")
+    p.add_argument("--dist-seeds", type=int, default=30, help="seeds of the L = 257 sample")
+    p.add_argument("--no-memory", action="store_true")
+    p.add_argument("--no-agreement", action="store_true")
+    args = p.parse_args(argv)
+
+    th = sim.weibull_thresholds(9, 2.0, 0)      # compile or load the caches outside timings
+    run_fast(th, 9, 2.2)
+    run_direct(kernel_table(9, 2.2), th, 9, False, False)
+    print(f"# fast method vs direct method\n# machine: {machine()}\n")
+    speed(args)
+    if not args.no_memory:
+        memory(args)
+    if not args.no_agreement:
+        agreement(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,16 @@
+# Beyond the paper: L up to 1025, where the crossover in gamma can be located more precisely
+# than the paper could ("limited precision of calculations" at L <= 257). The sizes from 129
+# up run the fast method (method: auto; see bench/README.md), which keeps an L = 1025
+# realization to minutes on one core. `fbm-campaign plan jobs/large.yaml` gives the cost.
+#
+#   sbatch jobs/slurm.sbatch jobs/large.yaml
+name: large
+output: large.h5
+seed: 2002
+method: auto
+model: {rho: 2.0, sigma0: 1.0, distribution: weibull}
+grid:
+  gamma: [0.0, 1.0, 1.8, 1.9, 2.0, 2.1, 2.2, 2.3, 2.4, 2.5, 2.6, 3.0, 5.0, 9.0]
+  L: [129, 257, 513, 1025]
+  realizations: 20
+record: {maps: 2, stress: false}
