@@ -12,7 +12,7 @@ from .progress import format_duration, progress_path
 from .run import make_plan, open_campaign_file
 from .spec import load_spec
 from .store import TASK_DTYPE, Layout, read_table
-from .tasks import expected_seconds, spec_tasks
+from .tasks import cost_model_text, expected_seconds, spec_tasks
 
 
 def file_size_estimate(spec) -> int:
@@ -37,7 +37,7 @@ def plan_text(spec) -> str:
     """The dry run: tasks total / done / pending, core-hours, file size."""
     plan = make_plan(spec)
     pending = len(plan.todo)
-    cost = sum(expected_seconds(row["L"]) for _, row in plan.todo)
+    cost = sum(expected_seconds(row["L"], spec.method) for _, row in plan.todo)
     per_L = {}
     for _, row in plan.todo:
         per_L.setdefault(int(row["L"]), []).append(row)
@@ -48,11 +48,11 @@ def plan_text(spec) -> str:
         f"  done {plan.done}, failed {plan.failed}, pending {pending}"
         + (f" (of which {len(plan.redo)} to redo)" if plan.redo else ""),
         f"  estimated cost of the pending tasks: {cost / 3600:.3g} core-hours "
-        f"({format_duration(cost)} on one core; cost model 0.02 s + 7.4e-10 s x N^2 per "
-        "realization, measured on a 2-core Xeon)",
+        f"({format_duration(cost)} on one core; cost model per realization: "
+        f"{cost_model_text(spec.method)}, measured on a 2-core Xeon/EPYC)",
     ]
     for L in sorted(per_L, reverse=True):
-        c = expected_seconds(L)
+        c = expected_seconds(L, spec.method)
         lines.append(f"    L = {L:4d}: {len(per_L[L]):6d} tasks x {c:8.3f} s = "
                      f"{len(per_L[L]) * c / 3600:.3g} core-hours")
     lines.append(f"  file size when complete: about {_bytes(file_size_estimate(spec))}")

@@ -46,14 +46,17 @@ def open_campaign_file(path, mode="r", **kwargs):
         f.close()
         raise CampaignError(f"{path}: not an fbmsweep campaign file (no format={FORMAT!r} "
                             "attribute)")
+    return f
+
+
+def check_format_version(f, path):
+    """Refuse to add to a file of another format version (status and verify read all)."""
     version = f.attrs.get("format_version")
     if version != FORMAT_VERSION:
-        f.close()
         raise CampaignError(
             f"{path}: written in campaign format version {version}, this fbmsweep writes "
             f"version {FORMAT_VERSION}; finish it with the fbmsweep that started it, or "
-            "write to a new output file (the analysis reads both)")
-    return f
+            "write to a new output file (status, verify and the analysis read both)")
 
 
 def check_meaning(f, spec):
@@ -181,6 +184,7 @@ def _prepare(spec, comm, store, retry_failed):
         created = now_iso()
         if os.path.exists(spec.output):
             with open_campaign_file(spec.output, "r", locking=False) as f:
+                check_format_version(f, spec.output)
                 check_meaning(f, spec)
                 created = f.attrs.get("created", created)
         elif os.path.exists(manifest_path(spec.output)):
@@ -283,7 +287,8 @@ def _manage(spec, comm, f, datasets, store, plan, layout, manifest, stop, deadli
             manifest.append("failed", task=task, row=index, error=error, traceback=extra)
             progress.message(f"task {task} failed: {error}")
 
-    manager = Manager(plan.todo, record, progress, stop, deadline=deadline, grace=grace)
+    manager = Manager(plan.todo, record, progress, stop, deadline=deadline, grace=grace,
+                      method=spec.method)
     if comm.size == 1:
         stopped = manager.run_inline(spec, layout)
     else:

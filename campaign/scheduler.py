@@ -133,7 +133,9 @@ class Manager:
     grace : seconds in-flight tasks get to finish after a stop signal.
     """
 
-    def __init__(self, queue, record, progress, stop, *, deadline=None, grace=300.0):
+    def __init__(self, queue, record, progress, stop, *, deadline=None, grace=300.0,
+                 method="auto"):
+        self.method = method
         self.queue = list(queue)
         self.record = record
         self.progress = progress
@@ -144,7 +146,7 @@ class Manager:
         self.abandoned = False    # a task was left running when the grace period ran out
         self._announced = False
         self._speed = []          # observed seconds per estimated second
-        self._remaining = sum(expected_seconds(r["L"]) for _, r in self.queue)
+        self._remaining = sum(expected_seconds(r["L"], method) for _, r in self.queue)
         self._spent = 0.0
 
     # -- choices ---------------------------------------------------------------------------
@@ -166,14 +168,14 @@ class Manager:
         left = self.deadline - time.time()
         factor = self._speed_factor()
         for k, (_, row) in enumerate(self.queue):
-            if expected_seconds(row["L"]) * factor <= left:
+            if expected_seconds(row["L"], self.method) * factor <= left:
                 return self.queue.pop(k)
         self.stopped_by = "time limit (no pending task would finish in time)"
         return None
 
     def _done(self, kind, index, row, extra):
         self.record(kind, index, row, extra)
-        est = expected_seconds(row["L"])
+        est = expected_seconds(row["L"], self.method)
         self._remaining -= est
         self._spent += est
         if kind == "done" and row["wall_time"] > 0:

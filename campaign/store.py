@@ -241,7 +241,8 @@ def checksum(row, arrays) -> str:
     """16 hex digits over a task's identity and results and every array it owns."""
     h = hashlib.blake2b(digest_size=8)
     for name in _CHECKED_FIELDS:
-        h.update(np.asarray(row[name]).tobytes())
+        if name in row.dtype.names:      # format version 1 rows have no `method`
+            h.update(np.asarray(row[name]).tobytes())
     for name in sorted(arrays):
         a = np.ascontiguousarray(arrays[name])
         h.update(name.encode())

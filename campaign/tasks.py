@@ -5,10 +5,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Cost model of one realization by the direct method, seconds = C0 + C2 * N**2, measured on
-# the development machine (bench/README.md: 3.2 s at L = 257, 0.22 s at L = 129, one core).
+import sim
+
+# Cost model of one realization, one core of the development machine (bench/README.md).
+# Direct method: seconds = C0 + C2 * N**2 (3.2 s at L = 257, 0.22 s at L = 129).
 COST_C0 = 0.02
 COST_C2 = 7.4e-10
+# Fast method: seconds = C0 + C15 * N**1.5 (fitted to bench_fast.py at L = 129 ... 1025).
+COST_C15 = 4.0e-8
 
 
 @dataclass(frozen=True, order=True)
@@ -47,10 +51,24 @@ def task_seed(master_seed: int, L: int, realization: int) -> int:
     return int(state[0]) | (int(state[1]) << 32)
 
 
-def expected_seconds(L) -> float:
-    """Estimated wall time of one task at size L on one core of the reference machine."""
+def expected_seconds(L, method="auto") -> float:
+    """Estimated wall time of one task at size L on one core of the reference machine, by the
+    algorithm ``method`` resolves to at that size (``sim.resolve_method``)."""
     N = float(L) * float(L)
+    if sim.resolve_method(int(L), 1.0, method) == "fast":
+        return COST_C0 + COST_C15 * N ** 1.5
     return COST_C0 + COST_C2 * N * N
+
+
+def cost_model_text(method="auto") -> str:
+    """The cost model in words, for reports."""
+    direct = f"{COST_C0:g} s + {COST_C2:.2g} s x N^2"
+    fast = f"{COST_C0:g} s + {COST_C15:.2g} s x N^1.5"
+    if method == "direct":
+        return f"direct method, {direct}"
+    if method == "fast":
+        return f"fast method, {fast}"
+    return f"direct method below L = {sim.fast.AUTO_MIN_L}, {direct}; fast from there, {fast}"
 
 
 def spec_tasks(spec) -> list[Task]:

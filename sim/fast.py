@@ -42,7 +42,7 @@ from numba import njit, objmode
 from .kernels import _intact_sum, _intact_sum_compensated, _transfer
 
 # simulate(method="auto") runs the fast method from this size up (bench/bench_fast.py).
-AUTO_MIN_L = 129
+AUTO_MIN_L = 65
 
 # A pending far field is bounded with the block-to-block table inflated by this much, so the
 # bound holds against the rounding of the two sums (each ~1e-16 per term).
@@ -53,6 +53,8 @@ _BOUND_SLACK = 1e-9
 # relative, the sum is recomputed exactly.
 _FFT_REL_ERR = 1e-15
 Z_REL_TARGET = 1e-12
+# Once at most N / ENDGAME fibers are intact, the rest runs by the direct method over them.
+ENDGAME = 64
 
 
 def _flush_py(cgrid, intact, m, zbase, kf_hat, L):
@@ -244,8 +246,99 @@ def _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P):
 
 
 @njit(cache=True, nogil=True)
+def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, order, sizes,
+             lifetimes, stress, start, n_aval, size, steps, check, max_err):
+    """Finish the realization by the direct method over the list of intact fibers.
+
+    Entered in the middle of a step (its failures removed, their loads known) once few fibers
+    are left, with every far field applied (the loads are th - m + E): from here each failure
+    costs O(intact), and the intact sums, tiny for fibers deep in broken regions, are summed
+    afresh from the intact fibers. Returns (n_aval, n_broken, max_err).
+    """
+    N = L * L
+    alive = np.flatnonzero(intact)
+    n_alive = alive.shape[0]
+    ay = alive // L
+    ax = alive - ay * L
+    pcs = np.empty(n_fail, dtype=np.float64)
+    while True:
+        for a in range(n_fail):
+            j = failing[a]
+            yj = j // L
+            off = L - (j - yj * L)
+            z = 0.0
+            for t in range(n_alive):
+                dy = ay[t] - yj
+                if dy < 0:
+                    dy += L
+                z += ktab[dy, off + ax[t]]
+            pcs[a] = loads[a] / z
+        for a in range(n_fail):
+            j = failing[a]
+            yj = j // L
+            off = L - (j - yj * L)
+            c = pcs[a]
+            for t in range(n_alive):
+                dy = ay[t] - yj
+                if dy < 0:
+                    dy += L
+                m[alive[t]] -= c * ktab[dy, off + ax[t]]
+        if check:
+            total = 0.0
+            for t in range(n_alive):
+                total += th[alive[t]] - m[alive[t]] + E
+            max_err = max(max_err, abs(total - F) / F)
+        n_fail = 0
+        for t in range(n_alive):
+            if m[alive[t]] <= E:
+                failing[n_fail] = alive[t]
+                n_fail += 1
+        if n_fail == 0:
+            sizes[n_aval] = size
+            lifetimes[n_aval] = steps
+            n_aval += 1
+            best = np.inf
+            for t in range(n_alive):
+                best = min(best, m[alive[t]])
+            F += (best - E) * n_alive
+            E = best
+            stress[n_aval] = F / N
+            start[n_aval] = n_broken
+            for t in range(n_alive):
+                if m[alive[t]] <= E:
+                    failing[n_fail] = alive[t]
+                    n_fail += 1
+            size = 0
+            steps = 0
+        steps += 1
+        size += n_fail
+        if pcs.shape[0] < n_fail:
+            pcs = np.empty(n_fail, dtype=np.float64)
+        for a in range(n_fail):
+            j = failing[a]
+            loads[a] = th[j] - m[j] + E
+            m[j] = np.inf
+            intact[j] = 0
+            order[n_broken] = j
+            n_broken += 1
+        k = 0
+        for t in range(n_alive):
+            if intact[alive[t]]:
+                alive[k] = alive[t]
+                ay[k] = ay[t]
+                ax[k] = ax[t]
+                k += 1
+        n_alive = k
+        if n_alive == 0:
+            sizes[n_aval] = size
+            lifetimes[n_aval] = steps
+            n_aval += 1
+            return n_aval, n_broken, max_err
+
+
+@njit(cache=True, nogil=True)
 def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T, pmax,
-             far_scale, check):
+             far_scale, check, endgame=ENDGAME):
     """Simulate one realization to global failure by the fast method (see the module doc).
 
     Same returns as :func:`sim.kernels.run_direct`, and a tuple of counters: (flushes,
@@ -304,6 +397,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     max_err = 0.0
     max_zerr = 0.0
     n_xfer = 0
+    ended = False
     kfar_max = kfar.max()
     _refresh_all_blocks(G, B, L, m, pos, nbmin)
     while n_intact > 0:
@@ -358,6 +452,16 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 n_broken += 1
             n_intact -= n_fail
             if n_intact == 0:
+                break
+            if has_far and n_intact * endgame <= N:
+                if P > 0 or ncand > 0:
+                    _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
+                           far, nbmin, G, B)
+                    n_flush += 1
+                n_aval, n_broken, max_err = _endgame(
+                    ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, order,
+                    sizes, lifetimes, stress, start, n_aval, size, steps, check, max_err)
+                ended = True
                 break
             pre = has_far and P + n_fail - zfrom > pmax
             if pre:
@@ -459,6 +563,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P)
                 n_bad += bad
                 max_err = max(max_err, err)
+        if ended:
+            break
         sizes[n_aval] = size
         lifetimes[n_aval] = steps
         n_aval += 1
@@ -470,13 +576,19 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
 
 
 def default_params(L, gamma):
-    """(R, B, pmax) for size L and exponent gamma: near radius, block side, flush interval."""
+    """(R, B, pmax) for size L and exponent gamma: near radius, block side, flush interval.
+
+    Tuned on L = 257 for gamma from 1 to 9 (bench/README.md): R = 8 and blocks of about
+    0.75 sqrt(L) sites a side are best or within noise of the best for every gamma; a flush
+    costs O(N log N) and each failure O(pending), so the flush interval grows like
+    sqrt(N log N). gamma = 0 needs neither: its kernel is all uniform.
+    """
     N = L * L
+    B = max(2, int(round(0.75 * math.sqrt(L))))
     if gamma == 0.0:
-        return 0, max(2, int(round(math.sqrt(L)))), N
-    R = min(4, (L - 1) // 2)
-    B = max(2, int(round(math.sqrt(L))))
-    pmax = max(16, int(math.sqrt(N * math.log2(N))))
+        return 0, B, N
+    R = min(8, (L - 1) // 2)
+    pmax = max(16, int(1.5 * math.sqrt(N * math.log2(N))))
     return R, B, pmax
 
 

@@ -10,14 +10,14 @@ from sim.kernels import kernel_table, run_direct
 GAMMAS = [0.0, 0.5, 1.0, 1.5, 2.2, 3.0, 9.0, 30.0]
 
 
-def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True):
+def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True, endgame=fast.ENDGAME):
     R0, B0, p0 = fast.default_params(L, gamma)
     R = (R0 if R is None else R) if gamma > 0 else 0
     B = B0 if B is None else B
     pmax = p0 if pmax is None else pmax
     kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B)
     return fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
-                         T, pmax, far_scale, check)
+                         T, pmax, far_scale, check, endgame)
 
 
 def _assert_same_process(f, d):
@@ -45,6 +45,10 @@ def test_same_as_direct_with_frequent_flushes(L, gamma):
         th = sim.weibull_thresholds(L, 2.0, seed=100 * L + seed)
         d = run_direct(kernel_table(L, gamma), th, L, False, False)
         f = _run_fast(th, L, gamma, R=min(2, (L - 1) // 2), B=3, pmax=5)
+        _assert_same_process(f, d)
+        _assert_audit_clean(f)
+        # the end by the direct method over the intact fibers, from half of them on
+        f = _run_fast(th, L, gamma, R=min(2, (L - 1) // 2), B=3, pmax=5, endgame=2)
         _assert_same_process(f, d)
         _assert_audit_clean(f)
         if gamma > 0 and L >= 11:
