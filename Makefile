@@ -28,6 +28,7 @@ test: setup
 
 bench: setup
 	$(PY) bench/bench_sim.py
+	$(PY) bench/bench_fast.py
 	$(PY) bench/bench_campaign.py
 
 clean:

@@ -578,17 +578,18 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
 def default_params(L, gamma):
     """(R, B, pmax) for size L and exponent gamma: near radius, block side, flush interval.
 
-    Tuned on L = 257 for gamma from 1 to 9 (bench/README.md): R = 8 and blocks of about
-    0.75 sqrt(L) sites a side are best or within noise of the best for every gamma; a flush
-    costs O(N log N) and each failure O(pending), so the flush interval grows like
-    sqrt(N log N). gamma = 0 needs neither: its kernel is all uniform.
+    Tuned at L = 257, 513 and 1025 for gamma from 1 to 9 (bench/README.md): R = 8 and blocks
+    of about 0.75 sqrt(L) sites a side are best or within noise of the best for every gamma.
+    A flush costs O(N log N) and each failure O(pending), so the flush interval grows like
+    sqrt(N log N); above L = 257 a shorter one wins (the pending pass leaves the caches).
+    gamma = 0 needs neither: its kernel is all uniform.
     """
     N = L * L
     B = max(2, int(round(0.75 * math.sqrt(L))))
     if gamma == 0.0:
         return 0, B, N
     R = min(8, (L - 1) // 2)
-    pmax = max(16, int(1.5 * math.sqrt(N * math.log2(N))))
+    pmax = max(16, int((1.0 if L <= 257 else 0.75) * math.sqrt(N * math.log2(N))))
     return R, B, pmax
 
 
