@@ -15,6 +15,8 @@
 #                 L: a list of sizes >= 2; realizations: a count >= 1
 #   record        maps: broken-fiber maps kept per (gamma, L), those of realizations 0..maps-1
 #                 (default 0); stress: keep every task's avalanche-stress sequence (default true)
+#   method        the simulator's algorithm: auto (default: the faster for each L), direct or
+#                 fast (sim.simulate); every result row records the one that made it
 # Histograms of avalanche sizes, lifetimes and cluster sizes are always kept. Adding gamma
 # values, sizes or realizations later extends the campaign; changing seed, model or record
 # is refused, since finished tasks would then mean something else.

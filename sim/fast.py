@@ -75,11 +75,12 @@ def _far_at(kfar, L, psy, psx, pc, q0, q1, i):
     """sum over pending q in [q0, q1) of pc[q] * Kfar(r_{q,i}), in pending order."""
     yi = i // L
     xi = i - yi * L
+    h = L // 2 + 1
     s = 0.0
     for q in range(q0, q1):
         dy = abs(yi - psy[q])
         dx = abs(xi - psx[q])
-        s += pc[q] * kfar[min(dy, L - dy), min(dx, L - dx)]
+        s += pc[q] * kfar[min(dy, L - dy) * h + min(dx, L - dx)]
     return s
 
 
@@ -88,32 +89,41 @@ def _kfar_sum(kfar, L, psy, psx, q0, q1, j):
     """sum over q in [q0, q1) of Kfar(r_{q,j}): the far kernel of failures since the flush."""
     yj = j // L
     xj = j - yj * L
+    h = L // 2 + 1
     s = 0.0
     for q in range(q0, q1):
         dy = abs(yj - psy[q])
         dx = abs(xj - psx[q])
-        s += kfar[min(dy, L - dy), min(dx, L - dx)]
+        s += kfar[min(dy, L - dy) * h + min(dx, L - dx)]
     return s
 
 
 @njit(cache=True, nogil=True)
-def _add_candidate(i, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc, P, zfrom):
+def _fold_rows(L, y0, x0, FY, FX):
+    """FY[y] = h * (folded |y - y0|), FX[x] = folded |x - x0|: Kfar of (y, x) seen from
+    (y0, x0) is then kfar[FY[y] + FX[x]], two lookups in arrays that stay in L1."""
+    h = L // 2 + 1
+    for y in range(L):
+        d = abs(y - y0)
+        FY[y] = min(d, L - d) * h
+        d = abs(y - x0)
+        FX[y] = min(d, L - d)
+
+
+@njit(cache=True, nogil=True)
+def _add_candidate(i, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc, P, zfrom, FY, FX):
     """Watch fiber i exactly: its pending far field, and (for its intact sum, should it fail)
     the far kernel of the failures since the last flush, both in one pass, in pending order."""
     pos[i] = ncand
     cand[ncand] = i
     yi = i // L
-    xi = i - yi * L
+    _fold_rows(L, yi, i - yi * L, FY, FX)
     f = 0.0
     for q in range(zfrom):
-        dy = abs(yi - psy[q])
-        dx = abs(xi - psx[q])
-        f += pc[q] * kfar[min(dy, L - dy), min(dx, L - dx)]
+        f += pc[q] * kfar[FY[psy[q]] + FX[psx[q]]]
     z = 0.0
     for q in range(zfrom, P):
-        dy = abs(yi - psy[q])
-        dx = abs(xi - psx[q])
-        k = kfar[min(dy, L - dy), min(dx, L - dx)]
+        k = kfar[FY[psy[q]] + FX[psx[q]]]
         f += pc[q] * k
         z += k
     far[i] = f
@@ -133,7 +143,7 @@ def _remove_candidate(i, cand, pos, ncand):
 
 @njit(cache=True, nogil=True)
 def _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U, limit, drive,
-                kfar, psy, psx, pc, P, zfrom):
+                kfar, psy, psx, pc, P, zfrom, FY, FX):
     """Make a candidate of every intact non-candidate of block b with m_i - U_b <= limit.
 
     With ``drive``, ``limit`` is the best exact value m_i - far_i found so far: the block's
@@ -159,7 +169,7 @@ def _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U, limit, drive
             nbmin[b] = np.inf
             return ncand, limit
         ncand = _add_candidate(first, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc, P,
-                               zfrom)
+                               zfrom, FY, FX)
         limit = min(limit, mfirst - far[first])
     nb = np.inf
     for y in range(y0, y1):
@@ -170,7 +180,7 @@ def _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U, limit, drive
                 continue
             if mi - Ub <= limit:
                 ncand = _add_candidate(i, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc,
-                                       P, zfrom)
+                                       P, zfrom, FY, FX)
                 if drive:
                     limit = min(limit, mi - far[i])
             elif mi < nb:
@@ -363,6 +373,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     pos = np.full(N, -1, dtype=np.int64)
     far = np.zeros(N, dtype=np.float64)   # candidates: exact pending far field
     zs = np.zeros(N, dtype=np.float64)    # candidates: sum of Kfar over failures since flush
+    FY = np.empty(L, dtype=np.int64)      # scratch of _fold_rows
+    FX = np.empty(L, dtype=np.int64)
     blk = np.empty(N, dtype=np.int64)
     for y in range(L):
         for x in range(L):
@@ -424,11 +436,11 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 b0 = b
         if lb0 <= best:
             ncand, best = _scan_block(b0, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U,
-                                      best, True, kfar, psy, psx, pc, P, zfrom)
+                                      best, True, kfar, psy, psx, pc, P, zfrom, FY, FX)
         for b in range(G * G):
             if nbmin[b] - U[b] <= best:
                 ncand, best = _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U,
-                                          best, True, kfar, psy, psx, pc, P, zfrom)
+                                          best, True, kfar, psy, psx, pc, P, zfrom, FY, FX)
         F += (best - E) * n_intact
         E = best
         stress[n_aval] = F / N
@@ -534,12 +546,11 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                     cgrid[j] = c
                     if not big:
                         U += c * T[blk[j]]
+                        _fold_rows(L, yj, xj, FY, FX)
                         for k in range(ncand):
                             i = cand[k]
                             yi = i // L
-                            dy = abs(yi - yj)
-                            dx = abs(i - yi * L - xj)
-                            kk = kfar[min(dy, L - dy), min(dx, L - dx)]
+                            kk = kfar[FY[yi] + FX[i - yi * L]]
                             far[i] += c * kk
                             zs[i] += kk
             if has_far:          # without a far field nothing is ever pending
@@ -557,7 +568,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             for b in range(G * G):
                 if nbmin[b] - U[b] <= E:
                     ncand, _ = _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U,
-                                           E, False, kfar, psy, psx, pc, P, zfrom)
+                                           E, False, kfar, psy, psx, pc, P, zfrom, FY, FX)
             n_fail = _collect(cand, ncand, m, far, E, failing)
             if check:
                 bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P)
@@ -589,7 +600,7 @@ def default_params(L, gamma):
     if gamma == 0.0:
         return 0, B, N
     R = min(8, (L - 1) // 2)
-    pmax = max(16, int((1.0 if L <= 257 else 0.75) * math.sqrt(N * math.log2(N))))
+    pmax = max(16, int((2.0 if L <= 257 else 0.75) * math.sqrt(N * math.log2(N))))
     return R, B, pmax
 
 
@@ -608,7 +619,8 @@ def fast_tables(L, gamma, R, B):
     far_grid = np.where(r > R, k - kmin, 0.0)
     far_grid[0, 0] = 0.0
     h = L // 2 + 1
-    kfar = np.ascontiguousarray(far_grid[:h, :h])  # Kfar(|dy|, |dx|), minimum image folded
+    # Kfar(|dy|, |dx|) with the minimum image folded, flat: kfar[fold(dy) * h + fold(dx)]
+    kfar = np.ascontiguousarray(far_grid[:h, :h]).reshape(h * h)
     kf_hat = scipy.fft.rfft2(far_grid, workers=1)
     far_scale = float(far_grid.sum())   # the largest far intact sum, every fiber intact
 
