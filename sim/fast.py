@@ -23,11 +23,16 @@ block. The drive's minimum and every step's failures are found among the candida
 The intact sum Z_j = Kmin * n_intact + (near part, exact) + (far part) takes its far part from
 the last flush (an FFT convolution of the intact map with Kfar) minus the pending failures near
 j. Whenever that could have cost more than 1e-12 relative (the result is small against the
-flushed sum), Z_j is recomputed exactly in O(N), as the direct method does.
+flushed sum), Z_j is recomputed exactly in O(N), as the direct method does. A failure whose
+Z_j is below a single far kernel value (no intact fiber near it) would put a huge c_j into
+the FFT, whose rounding is relative to its largest input: it is transferred exactly instead.
+Once few fibers are left (at most N / ENDGAME), the rest runs by the direct method over the
+list of intact fibers, O(intact) per failure.
 
 Given the same thresholds, the process is the direct method's: same avalanches, same broken
-maps; the loads differ only in the order of their floating-point additions, so a decision
-could flip only where two margins agree to ~1e-15 (see the tests and ``bench/``).
+maps; the loads differ only in rounding (the order of additions, and the FFT's error of about
+1e-15 of the pending loads), so a decision could flip only where a margin is that close to
+another or to its threshold. bench/bench_fast.py counts how often: never, in 750 realizations.
 
 The flush runs scipy's FFT in object mode (``numba.objmode``); the rest is compiled. The
 FFT's rounding depends on the scipy build, so the fast method is reproducible bit for bit on
