@@ -9,8 +9,10 @@
    differ at all (a decision flipped by rounding), and at L = 257 the two sigma_c samples
    side by side (largest relative difference, two-sample KS test).
 
-    .venv/bin/python bench/bench_fast.py                 # L = 65 ... 513 (about 15 minutes)
-    .venv/bin/python bench/bench_fast.py --L 1025 --gamma 2.2 --repeats 1 --no-agreement
+    .venv/bin/python bench/bench_fast.py                 # L = 65, 129, 257 (about 8 minutes)
+    .venv/bin/python bench/bench_fast.py --L 513 --direct-repeats 1 --no-memory --no-agreement
+    .venv/bin/python bench/bench_fast.py --L 1025 --gamma 2.2 --repeats 1 --direct-repeats 1 \
+        --no-memory --no-agreement                       # the direct run alone: ~15 minutes
 """
 import argparse
 import os
@@ -129,7 +131,7 @@ def agreement(args):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--L", type=int, nargs="+", default=[65, 129, 257, 513])
+    p.add_argument("--L", type=int, nargs="+", default=[65, 129, 257])
     p.add_argument("--gamma", type=float, nargs="+", default=[0.0, 1.0, 2.2, 3.0, 9.0])
     p.add_argument("--repeats", type=int, default=3, help="repeats of the fast method")
     p.add_argument("--direct-repeats", type=int, default=3)

@@ -616,6 +616,10 @@ def _min_image(L):
 
 def fast_tables(L, gamma, R, B):
     """Everything :func:`run_fast` needs that depends on (L, gamma, R, B) only."""
+    if not 0 <= 2 * R + 1 <= L:
+        raise ValueError(f"near radius R = {R} too large for L = {L} (need 2R + 1 <= L)")
+    if B < 1:
+        raise ValueError(f"block side B = {B} must be >= 1")
     d = _min_image(L)
     r = np.sqrt(d[:, None] ** 2 + d[None, :] ** 2)
     with np.errstate(divide="ignore"):

@@ -135,7 +135,7 @@ def _cached_table(L, gamma):
 def max_gamma(L):
     """The largest gamma the kernel table can hold at size L without r**-gamma underflowing
     double precision at the largest distance sqrt(2) * (L // 2)."""
-    return -math.log(_K_MIN) / math.log(math.sqrt(2.0) * (L // 2)) if L > 2 else math.inf
+    return -math.log(_K_MIN) / math.log(math.sqrt(2.0) * (L // 2))
 
 
 def _check_gamma(L, gamma):

@@ -37,7 +37,7 @@ def _assert_audit_clean(f):
 
 
 @pytest.mark.parametrize("gamma", GAMMAS)
-@pytest.mark.parametrize("L", [4, 7, 11, 15])
+@pytest.mark.parametrize("L", [2, 3, 4, 7, 11, 15])
 def test_same_as_direct_with_frequent_flushes(L, gamma):
     # Tiny blocks, a short pending list: every path (drive flush, big-step flushes, block
     # promotion, the exact fallback of the intact sum) runs many times per realization.

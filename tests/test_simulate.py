@@ -140,6 +140,7 @@ def test_weibull_thresholds_follow_spec():
     (dict(L=8, gamma=float("nan")), "gamma"),
     (dict(L=8, gamma=float("inf")), "gamma"),
     (dict(L=257, gamma=200.0), "too large for L = 257"),
+    (dict(L=2, gamma=3000.0), "too large for L = 2"),
     (dict(L=8, gamma=1.0, rho=0.0), "rho must be"),
     (dict(L=8, gamma=1.0, rho=-2.0), "rho must be"),
     (dict(L=8, gamma=1.0, sigma0=0.0), "sigma0 must be"),
