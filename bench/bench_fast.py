@@ -121,7 +121,7 @@ def agreement(args):
         b.append(d[2][-1])
         differ += not same(f, d)
     a, b = np.array(a), np.array(b)
-    ks = scipy.stats.ks_2samp(a, b)
+    ks = scipy.stats.ks_2samp(a, b, method="asymp")  # exact fails on tied samples
     print(f"sigma_c at L = {L}, gamma = {gamma:g}, {args.dist_seeds} seeds: fast "
           f"{a.mean():.6f} +- {a.std(ddof=1) / np.sqrt(len(a)):.6f}, direct "
           f"{b.mean():.6f} +- {b.std(ddof=1) / np.sqrt(len(b)):.6f}; largest relative "

@@ -394,7 +394,7 @@ def test_torn_manifest_line(tmp_path, reference):
 
 def test_method_fast_is_recorded_and_reproducible(tmp_path):
     spec = write_spec(str(tmp_path), extra="method: fast\n")
-    run_campaign_cli("run", spec, check=0)
+    run_campaign_cli("run", spec, ranks=3, check=0)   # the FFT flushes inside MPI workers
     with h5py.File(str(tmp_path / "t.h5"), "r") as f:
         table = f["tasks"][:]
     assert set(table["method"].tolist()) == {b"fast"}
