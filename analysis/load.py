@@ -35,8 +35,8 @@ def open_campaign(path):
 
 def load_realizations(path) -> pd.DataFrame:
     """One row per finished task: gamma, L, N, realization, seed, sigma_c, broken_fraction,
-    n_avalanches, final_avalanche_size, largest_avalanche, m0, m1, m2, largest_cluster, method (and
-    lrow, map_row, wall_time, which locate and time the task). Sorted by (L, gamma,
+    n_avalanches, final_avalanche_size, largest_avalanche, m0, m1, m2, largest_cluster,
+    method (and lrow, map_row, wall_time, which locate and time the task). Sorted by (L, gamma,
     realization). Raises CampaignFileError if no task is finished."""
     with open_campaign(path) as f:
         try:

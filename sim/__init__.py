@@ -7,5 +7,6 @@ from .clusters import label_clusters
 from .model import (METHODS, Realization, max_gamma, resolve_method, simulate,
                     weibull_thresholds)
 
-__all__ = ["METHODS", "Realization", "resolve_method", "label_clusters", "max_gamma", "simulate", "weibull_thresholds"]
+__all__ = ["METHODS", "Realization", "label_clusters", "max_gamma", "resolve_method",
+           "simulate", "weibull_thresholds"]
 __version__ = "0.1.0"

@@ -357,8 +357,9 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     """Simulate one realization to global failure by the fast method (see the module doc).
 
     Same returns as :func:`sim.kernels.run_direct`, and a tuple of counters: (flushes,
-    intact sums recomputed exactly, transfers made exactly, and with ``check``: deferred fibers found over their
-    bound or their threshold, the largest relative error of an intact sum).
+    intact sums recomputed exactly, transfers made exactly, and with ``check``: deferred
+    fibers found over their bound or their threshold, the largest relative error of an
+    intact sum).
 
     ``check`` also audits, after every drive and step, every deferred fiber exactly
     (O(N * pending)): for tests.
