@@ -80,8 +80,10 @@ fi
 # --- checks -----------------------------------------------------------------------------
 has "import h5py, sys; sys.exit(not h5py.get_config().mpi)" \
     || die "h5py in $venv is not built with MPI (h5py.get_config().mpi is False)"
+# Rank 0 alone prints: the ranks' output streams interleave, even within a line.
 out=$(timeout 120 mpiexec.mpich -n 3 "$py" -c \
-    "from mpi4py import MPI; c = MPI.COMM_WORLD; print(c.allreduce(1))" 2>&1) \
+    "from mpi4py import MPI; c = MPI.COMM_WORLD; n = c.allreduce(1); c.rank or print(n)" 2>&1) \
     || die "a 3-rank 'mpiexec.mpich -n 3' test job failed: $out"
-[ "$(echo "$out" | sort -u)" = "3" ] || die "a 3-rank mpiexec did not see 3 ranks, it printed: $out"
+[ "$(echo "$out" | tr -d '[:space:]')" = "3" ] \
+    || die "a 3-rank mpiexec did not see 3 ranks, it printed: $out"
 say "ready: $("$py" -c 'import numpy, numba, h5py, mpi4py; from mpi4py import MPI; print(f"numpy {numpy.__version__}, numba {numba.__version__}, h5py {h5py.__version__} (mpi), mpi4py {mpi4py.__version__}, {MPI.Get_library_version().splitlines()[0].strip()}")')"
