@@ -1,7 +1,7 @@
 # Beyond the paper: L up to 1025, where the crossover in gamma can be located more precisely
-# than the paper could ("limited precision of calculations" at L <= 257). The sizes from 129
-# up run the fast method (method: auto; see bench/README.md), which keeps an L = 1025
-# realization to about a minute on one core: about 4 core-hours in all
+# than the paper could ("limited precision of calculations" at L <= 257). Every size here
+# runs the fast method (method: auto takes it from L = 65 up; see bench/README.md), which
+# keeps an L = 1025 realization to under a minute on one core: about 4 core-hours in all
 # (`fbm-campaign plan jobs/large.yaml`), most of it at L = 1025.
 #
 #   sbatch jobs/slurm.sbatch jobs/large.yaml
