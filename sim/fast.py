@@ -44,7 +44,8 @@ import numpy as np
 import scipy.fft
 from numba import njit, objmode
 
-from .kernels import _intact_sum, _intact_sum_compensated, _transfer
+from .kernels import (_intact_sum, _intact_sum_compensated, _transfer, distance_grid,
+                      kernel_table, remove_failing)
 
 # simulate(method="auto") runs the fast method from this size up (bench/bench_fast.py).
 AUTO_MIN_L = 65
@@ -76,34 +77,6 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L):
 
 
 @njit(cache=True, nogil=True)
-def _far_at(kfar, L, psy, psx, pc, q0, q1, i):
-    """sum over pending q in [q0, q1) of pc[q] * Kfar(r_{q,i}), in pending order."""
-    yi = i // L
-    xi = i - yi * L
-    h = L // 2 + 1
-    s = 0.0
-    for q in range(q0, q1):
-        dy = abs(yi - psy[q])
-        dx = abs(xi - psx[q])
-        s += pc[q] * kfar[min(dy, L - dy) * h + min(dx, L - dx)]
-    return s
-
-
-@njit(cache=True, nogil=True)
-def _kfar_sum(kfar, L, psy, psx, q0, q1, j):
-    """sum over q in [q0, q1) of Kfar(r_{q,j}): the far kernel of failures since the flush."""
-    yj = j // L
-    xj = j - yj * L
-    h = L // 2 + 1
-    s = 0.0
-    for q in range(q0, q1):
-        dy = abs(yj - psy[q])
-        dx = abs(xj - psx[q])
-        s += kfar[min(dy, L - dy) * h + min(dx, L - dx)]
-    return s
-
-
-@njit(cache=True, nogil=True)
 def _fold_rows(L, y0, x0, FY, FX):
     """FY[y] = h * (folded |y - y0|), FX[x] = folded |x - x0|: Kfar of (y, x) seen from
     (y0, x0) is then kfar[FY[y] + FX[x]], two lookups in arrays that stay in L1."""
@@ -113,6 +86,26 @@ def _fold_rows(L, y0, x0, FY, FX):
         FY[y] = min(d, L - d) * h
         d = abs(y - x0)
         FX[y] = min(d, L - d)
+
+
+@njit(cache=True, nogil=True)
+def _far_at(kfar, L, psy, psx, pc, q0, q1, i, FY, FX):
+    """sum over pending q in [q0, q1) of pc[q] * Kfar(r_{q,i}), in pending order."""
+    _fold_rows(L, i // L, i % L, FY, FX)
+    s = 0.0
+    for q in range(q0, q1):
+        s += pc[q] * kfar[FY[psy[q]] + FX[psx[q]]]
+    return s
+
+
+@njit(cache=True, nogil=True)
+def _kfar_sum(kfar, L, psy, psx, q0, q1, j, FY, FX):
+    """sum over q in [q0, q1) of Kfar(r_{q,j}): the far kernel of failures since the flush."""
+    _fold_rows(L, j // L, j % L, FY, FX)
+    s = 0.0
+    for q in range(q0, q1):
+        s += kfar[FY[psy[q]] + FX[psx[q]]]
+    return s
 
 
 @njit(cache=True, nogil=True)
@@ -238,7 +231,7 @@ def _collect(cand, ncand, m, far, E, out):
 
 
 @njit(cache=True, nogil=True)
-def _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P):
+def _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P, FY, FX):
     """Assertion mode: every deferred fiber checked exactly. Returns (violations, load error).
 
     A violation is a non-candidate whose exact pending far field exceeds its block's bound, or
@@ -252,7 +245,7 @@ def _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P):
         if pos[i] >= 0:
             f = far[i]
         else:
-            f = _far_at(kfar, L, psy, psx, pc, 0, P, i)
+            f = _far_at(kfar, L, psy, psx, pc, 0, P, i, FY, FX)
             if f > U[blk[i]] or m[i] - f <= E:
                 bad += 1
         total += th[i] - m[i] + E + f
@@ -329,13 +322,7 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
         size += n_fail
         if pcs.shape[0] < n_fail:
             pcs = np.empty(n_fail, dtype=np.float64)
-        for a in range(n_fail):
-            j = failing[a]
-            loads[a] = th[j] - m[j] + E
-            m[j] = np.inf
-            intact[j] = 0
-            order[n_broken] = j
-            n_broken += 1
+        n_broken = remove_failing(failing, n_fail, th, m, E, intact, order, n_broken, loads)
         k = 0
         for t in range(n_alive):
             if intact[alive[t]]:
@@ -453,7 +440,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
         start[n_aval] = n_broken
         n_fail = _collect(cand, ncand, m, far, E, failing)
         if check:
-            bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P)
+            bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P,
+                              FY, FX)
             n_bad += bad
         size = 0
         steps = 0
@@ -516,7 +504,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                     if pre:
                         z += zbase[j]
                     else:
-                        z += zbase[j] - (zs[j] + _kfar_sum(kfar, L, psy, psx, P, P + n_fail, j))
+                        zstep = _kfar_sum(kfar, L, psy, psx, P, P + n_fail, j, FY, FX)
+                        z += zbase[j] - (zs[j] + zstep)
                     if z < zguard:
                         z = _intact_sum(ktab, intact, L, yj, xj)
                         n_exact += 1
@@ -577,7 +566,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                                            E, False, kfar, psy, psx, pc, P, zfrom, FY, FX)
             n_fail = _collect(cand, ncand, m, far, E, failing)
             if check:
-                bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P)
+                bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P,
+                                  FY, FX)
                 n_bad += bad
                 max_err = max(max_err, err)
         if ended:
@@ -610,21 +600,14 @@ def default_params(L, gamma):
     return R, B, pmax
 
 
-def _min_image(L):
-    d = np.arange(L)
-    return np.minimum(d, L - d).astype(np.float64)
-
-
 def fast_tables(L, gamma, R, B):
     """Everything :func:`run_fast` needs that depends on (L, gamma, R, B) only."""
     if not 0 <= 2 * R + 1 <= L:
         raise ValueError(f"near radius R = {R} too large for L = {L} (need 2R + 1 <= L)")
     if B < 1:
         raise ValueError(f"block side B = {B} must be >= 1")
-    d = _min_image(L)
-    r = np.sqrt(d[:, None] ** 2 + d[None, :] ** 2)
-    with np.errstate(divide="ignore"):
-        k = np.where(r > 0.0, np.power(r, -float(gamma)), 0.0)
+    r = distance_grid(L)
+    k = kernel_table(L, gamma)[:, :L]   # the direct method's kernel, value for value
     kmin = float(k[r > 0.0].min())
     far_grid = np.where(r > R, k - kmin, 0.0)
     far_grid[0, 0] = 0.0
@@ -640,7 +623,7 @@ def fast_tables(L, gamma, R, B):
     sel = (rr > 0) & (rr <= R)
     near_dy = np.ascontiguousarray(dy[sel].astype(np.int64))
     near_dx = np.ascontiguousarray(dx[sel].astype(np.int64))
-    near_w = np.ascontiguousarray(np.power(rr[sel], -float(gamma)) - kmin)
+    near_w = np.ascontiguousarray(k[dy[sel] % L, dx[sel] % L] - kmin)
 
     # block-to-block bound of Kfar: the nearest two sites of the blocks, on each axis
     G = (L + B - 1) // B

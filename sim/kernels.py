@@ -142,6 +142,20 @@ def _collect_over(margin, L, rowmin, level, out):
 
 
 @njit(cache=True, nogil=True)
+def remove_failing(failing, n_fail, thresholds, margin, D, intact, order, n_broken, loads):
+    """Break the step's fibers failing[:n_fail]: loads[a] = the load each carried (threshold
+    - margin + D), margin +inf, intact 0, appended to ``order``. Returns the new n_broken."""
+    for a in range(n_fail):
+        j = failing[a]
+        loads[a] = thresholds[j] - margin[j] + D
+        margin[j] = np.inf
+        intact[j] = 0
+        order[n_broken] = j
+        n_broken += 1
+    return n_broken
+
+
+@njit(cache=True, nogil=True)
 def run_direct(ktab, thresholds, L, check, compensated):
     """Simulate one realization to global failure by the direct method (SPEC, exactly).
 
@@ -207,13 +221,8 @@ def run_direct(ktab, thresholds, L, check, compensated):
             size += n_fail
             # Remove every fiber of this step before any load moves (SPEC: I is the set
             # of intact fibers after the step's failures).
-            for a in range(n_fail):
-                j = failing[a]
-                loads[a] = thresholds[j] - margin[j] + D
-                margin[j] = np.inf
-                intact[j] = 0
-                order[n_broken] = j
-                n_broken += 1
+            n_broken = remove_failing(failing, n_fail, thresholds, margin, D, intact, order,
+                                      n_broken, loads)
             n_intact -= n_fail
             if n_intact == 0:
                 break
@@ -249,11 +258,16 @@ def kernel_table(L, gamma):
     never sends load to itself. Built once per (L, gamma), with numpy's correctly rounded
     ``sqrt`` and ``power``.
     """
-    d = np.arange(L)
-    d = np.minimum(d, L - d).astype(np.float64)
-    r = np.sqrt(d[:, None] ** 2 + d[None, :] ** 2)
+    r = distance_grid(L)
     with np.errstate(divide="ignore"):
         k = np.where(r > 0.0, np.power(r, -float(gamma)), 0.0)
     table = np.ascontiguousarray(np.concatenate([k, k], axis=1))
     table.setflags(write=False)
     return table
+
+
+def distance_grid(L):
+    """r[dy, dx]: the minimum-image distance of the displacement (dy, dx), float64 (L, L)."""
+    d = np.arange(L)
+    d = np.minimum(d, L - d).astype(np.float64)
+    return np.sqrt(d[:, None] ** 2 + d[None, :] ** 2)
