@@ -34,6 +34,7 @@ bench: setup
 	$(PY) bench/bench_sim.py
 	$(PY) bench/bench_fast.py
 	$(PY) bench/bench_campaign.py
+	$(PY) bench/bench_throughput.py
 
 clean:
 	find . -name __pycache__ -prune -exec rm -rf {} +

@@ -181,8 +181,9 @@ def main(argv=None):
     print("## worker efficiency, 2 workers (mpiexec -n 3), start-up and close excluded\n")
     print("| L | tasks | store | unbundled | bundled |")
     print("|---:|---:|---|---:|---:|")
-    for L, n_gamma, reals in ((33, 10, 60 if args.quick else 200), (65, 10, 20 if args.quick
-                                                                   else 60)):
+    # about 10 s of simulation per worker (6 s with --quick)
+    for L, n_gamma, reals in ((33, 10, 1000 if args.quick else 1600),
+                              (65, 10, 80 if args.quick else 120)):
         for store in ("funnel", "parallel"):
             cells = [median_run(R, L, n_gamma, reals, 3, store, b)["efficiency"]
                      for b in (0, 1)]

@@ -94,6 +94,8 @@ def main_plan(args):
 
 
 def main_run(args):
+    from .signals import catch_early
+    catch_early()                   # before MPI_Init and numba: a warning may come that early
     from mpi4py import MPI
 
     from .cluster import world_mismatch

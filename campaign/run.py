@@ -35,9 +35,9 @@ from .space import (MARGIN, PER_TASK, bytes_text, free_bytes, is_no_space, no_sp
                     rows_bytes)
 from .store import (FORMAT, FORMAT_VERSION, TASK_DTYPE, Layout, encode_failure,
                     existing_counts, full_rows, grow_groups, identity_of, identity_rows,
-                    open_datasets, read_table, resize_table, sync_to_disk, write_result)
+                    open_datasets, read_table, resize_table, sync_to_disk, write_results)
 from .tasks import expected_cost, spec_grid, task_seeds
-from .worker import TAG_TASK, worker_loop
+from .worker import TAG_TASK, warm_up, worker_loop
 
 #: A run that adds more than this much work or disk asks for --yes first.
 ASK_CORE_HOURS = 100.0
@@ -338,13 +338,15 @@ def _run(spec, comm, options, deadline, stream, stop):
             lock.release()
         raise
     datasets = open_datasets(f) if f is not None else None
+    if rank != 0 or comm.size == 1:
+        warm_up(spec)
     comm.Barrier()
 
     if rank != 0:
         write = sync = None
         if store == "parallel":
-            def write(index, row, arrays):
-                write_result(datasets, index, row, arrays)
+            def write(items):
+                write_results(datasets, items)
 
             def sync():
                 sync_to_disk(spec.output)       # durable before the manager confirms them
@@ -411,8 +413,8 @@ def _manage(spec, comm, f, datasets, store, plan, layout, lock, stop, deadline, 
 
     def record(outcomes, write=writes_here):
         if write:
-            for kind, index, row, extra in outcomes:
-                write_result(datasets, index, row, extra if kind == "done" else None)
+            write_results(datasets, [(index, row, extra if kind == "done" else None)
+                                     for kind, index, row, extra in outcomes])
             f.flush()
             sync_to_disk(spec.output)           # durable before the manifest confirms it
         lines = []

@@ -23,13 +23,17 @@ from concurrent.futures import ThreadPoolExecutor, wait
 
 import numpy as np
 
+from .signals import STOP_SIGNALS, early_reason
 from .tasks import expected_cost, expected_seconds
 from .worker import TAG_RESULT, TAG_TASK, run_bundle
 
 # Polling: the first checks come quickly (a reply is often on its way), then the pauses
 # double up to a cap, so an idle rank costs next to no CPU. The manager's cap is short: every
-# worker waits on it, and a result it sees late is time lost on that worker.
+# worker waits on it, and a result it sees late is time lost on that worker; but not shorter
+# than a hundredth of the shortest bundle in flight, since its wake-ups take CPU from the
+# workers on a shared node.
 POLL_MIN, WORKER_POLL_MAX, MANAGER_POLL_MAX = 1e-4, 5e-3, 1e-3
+MANAGER_POLL_CAP = 0.02
 
 EXIT_OK = 0            # every task of the spec is done
 EXIT_ERROR = 1         # the run itself broke
@@ -38,10 +42,6 @@ EXIT_INCOMPLETE = 3    # stopped early (signal, time limit, storage): run again 
 EXIT_FAILED_TASKS = 4  # finished, but some tasks failed: see status, run --retry-failed
 EXIT_TOO_LONG = 5      # no pending task fits in --time-limit, so none started: needs more time
 
-#: Signals that stop a run gracefully: Ctrl-C, a kill or a cluster's time-limit teardown, and
-#: SIGUSR1, the warning jobs/slurm.sbatch asks Slurm for before the limit (Slurm's notice of a
-#: SIGTERM to a step reads "*** STEP ... CANCELLED ***", which the step is not).
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)
 
 #: The most tasks a bundle holds, however short they are.
 MAX_BUNDLE = 1000
@@ -64,6 +64,8 @@ class StopFlag:
     def install(self):
         for sig in STOP_SIGNALS:
             self._previous[sig] = signal.signal(sig, self._handler)
+        # A signal that came while the process was starting (campaign.signals) stops it now.
+        self.reason = self.reason or early_reason()
 
     def uninstall(self):
         for sig, handler in self._previous.items():
@@ -163,7 +165,7 @@ class Manager:
         self.storage_error = None
         self.hung = []            # task ids of bundles given up as hung
         self._announced = False
-        self._speed = []          # observed seconds per estimated second
+        self._speed = {}          # L: observed seconds per estimated second, of this run
         self._remaining = expected_cost(L, method)
         self._queued = self._remaining      # estimated seconds of the tasks not handed out
         self._spent = 0.0
@@ -175,11 +177,21 @@ class Manager:
         """Estimated seconds of todo position k."""
         return expected_seconds(int(self.todo.rows["L"][k]), self.method)
 
-    def _speed_factor(self):
-        if not self._speed:
+    def _speed_factor(self, L=None):
+        """Observed over estimated seconds for tasks of size L: the median of this run's
+        tasks of that size. A size not seen yet gets 1 (the cost model), or more where the
+        sizes seen ran slower than it: tiny tasks that ran faster than the model's floor say
+        nothing of a large one, and under a time limit a task started on a guess too low would
+        not finish. L = None: the median over every size seen (1 before any)."""
+        seen = self._speed.get(L) if L is not None else None
+        if seen:
+            s = sorted(seen)
+            return s[len(s) // 2]
+        every = sorted(x for v in self._speed.values() for x in v)
+        if not every:
             return 1.0
-        s = sorted(self._speed)
-        return s[len(s) // 2]
+        median = every[len(every) // 2]
+        return median if L is None else max(1.0, median)
 
     def pending(self):
         return len(self.suspects) + sum(len(lane) for lane in self.lanes)
@@ -198,35 +210,40 @@ class Manager:
             return None
         if not self.pending():
             return None
-        factor = self._speed_factor()
         left = None if self.deadline is None else self.deadline - time.time()
 
         def fits(cost):
-            return left is None or cost * factor <= left
+            return left is None or cost <= left
+
+        def expect(k):
+            """Expected seconds of todo position k, by the cost model and this run's speed."""
+            L = int(self.todo.rows["L"][k])
+            return self._cost(k) * self._speed_factor(L)
 
         target = self.bundle_seconds if bundle_seconds is None else bundle_seconds
         # Guided: never more than a share of what is left, so the last bundles spread over
         # every worker instead of one taking them all.
-        target = min(target, self._queued * factor / (2 * self.workers))
+        target = min(target, self._queued * self._speed_factor() / (2 * self.workers))
         positions, cost = [], 0.0
         isolate = bool(self.suspects)
         if isolate:
-            ready = [k for k in self.suspects if fits(self._cost(k))]
+            ready = [k for k in self.suspects if fits(expect(k))]
             if not ready:
-                self._no_fit(min(self._cost(k) for k in self.suspects) * factor, left)
+                self._no_fit(min(expect(k) for k in self.suspects), left)
                 return None
             positions = [ready[0]]
             self.suspects.remove(ready[0])
-            cost = self._cost(ready[0]) * factor
+            cost = expect(ready[0])
         else:
             lanes = [lane for lane in self.lanes if len(lane)]
-            first = next((n for n, lane in enumerate(lanes) if fits(lane.cost)), None)
+            each = {lane.L: lane.cost * self._speed_factor(lane.L) for lane in lanes}
+            first = next((n for n, lane in enumerate(lanes) if fits(each[lane.L])), None)
             if first is None:
-                self._no_fit(min(lane.cost for lane in lanes) * factor, left)
+                self._no_fit(min(each.values()), left)
                 return None
             for lane in lanes[first:]:
                 while len(lane) and len(positions) < MAX_BUNDLE:
-                    more = lane.cost * factor
+                    more = each[lane.L]
                     if positions and (cost + more > target or not fits(cost + more)):
                         break
                     positions.append(lane.take())
@@ -238,7 +255,7 @@ class Manager:
         self.n_started += len(positions)
         timeout = max(self.task_timeout, self.timeout_factor * cost)
         bundle = {"tasks": [self.todo.item(k) for k in positions], "isolate": isolate,
-                  "timeout": timeout, "positions": positions, "limit": timeout}
+                  "timeout": timeout, "positions": positions, "limit": timeout, "cost": cost}
         if isolate:
             # The worker kills each isolated task at its own limit: give it time to.
             bundle["limit"] = len(positions) * (timeout + 10.0)
@@ -273,7 +290,7 @@ class Manager:
             self._remaining -= est
             self._spent += est
             if kind == "done" and row["wall_time"] > 0:
-                self._speed.append(float(row["wall_time"]) / est)
+                self._speed.setdefault(int(row["L"]), []).append(float(row["wall_time"]) / est)
             self.progress.update(finished=kind == "done", failed=kind == "failed",
                                  remaining_cost=self._remaining, spent_cost=self._spent)
 
@@ -403,6 +420,9 @@ class Manager:
             if got:
                 backoff.reset()
                 continue
+            if in_flight:
+                shortest = min(b["cost"] for b, _ in in_flight.values())
+                backoff.cap = min(MANAGER_POLL_CAP, max(MANAGER_POLL_MAX, shortest / 100))
             now = time.time()
             for w, (bundle, began) in list(in_flight.items()):
                 if now - began > bundle["limit"] and w not in lost:

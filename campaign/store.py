@@ -15,6 +15,7 @@ import os
 
 import h5py
 import numpy as np
+from numba import njit
 
 from .trace import trace
 
@@ -53,11 +54,38 @@ def hist_capacity(N: int) -> int:
 
 def sparse_histogram(values, capacity):
     """(value, count) pairs of a histogram of positive integers, ascending, zero-padded."""
+    return _sparse_histogram(np.ascontiguousarray(values, dtype=np.int64), capacity)
+
+
+@njit(cache=True)
+def _sparse_histograms(a, b, c, capacity):
+    """The sparse histograms of three arrays in one call (one dispatch instead of three)."""
+    return (_sparse_histogram(a, capacity), _sparse_histogram(b, capacity),
+            _sparse_histogram(c, capacity))
+
+
+@njit(cache=True)
+def _sparse_histogram(values, capacity):
+    # Sorting a copy and counting runs: one pass, no Python in the loop (a worker encodes
+    # thousands of short tasks a second).
     out = np.zeros((capacity, 2), dtype=np.int64)
-    if len(values):
-        v, c = np.unique(np.asarray(values, dtype=np.int64), return_counts=True)
-        out[:len(v), 0] = v
-        out[:len(v), 1] = c
+    if len(values) == 0 or capacity == 0:
+        if len(values):
+            raise ValueError("more distinct values than the histogram can hold")
+        return out
+    v = np.sort(values)
+    k = 0
+    out[0, 0] = v[0]
+    out[0, 1] = 1
+    for i in range(1, len(v)):
+        if v[i] == out[k, 0]:
+            out[k, 1] += 1
+        else:
+            k += 1
+            if k == capacity:
+                raise ValueError("more distinct values than the histogram can hold")
+            out[k, 0] = v[i]
+            out[k, 1] = 1
     return out
 
 
@@ -208,45 +236,82 @@ def identity_of(table):
     return out
 
 
+_BLANK = None
+# The identity fields open both dtypes, in the same order and places, so they copy as bytes.
+_IDENTITY_BYTES = IDENTITY_DTYPE.itemsize
+assert all(TASK_DTYPE.fields[n][1] == IDENTITY_DTYPE.fields[n][1] for n in _IDENTITY)
+
+
 def _fresh(row):
     """A writable pending copy of a row: its identity, every result field reset."""
-    out = blank_rows(1)[0]
-    for name in _IDENTITY:
-        out[name] = row[name]
-    return out
+    global _BLANK
+    if _BLANK is None:
+        _BLANK = blank_rows(1)
+    out = _BLANK.copy()
+    if row.dtype in (TASK_DTYPE, IDENTITY_DTYPE):
+        out.view(np.uint8)[:_IDENTITY_BYTES] = np.frombuffer(
+            np.asarray(row).tobytes()[:_IDENTITY_BYTES], dtype=np.uint8)
+    else:
+        for name in _IDENTITY:
+            out[0][name] = row[name]
+    return out[0]
 
 
 def encode(row, real, layout, *, rank=0, host=""):
     """Fill a task's row with a Realization's results; return (row, arrays) to write."""
-    row = _fresh(row)
-    L = int(row["L"])
-    K = hist_capacity(L * L)
-    sizes = real.avalanche_sizes
-    row["status"] = DONE
-    row["sigma_c"] = real.sigma_c
-    row["broken_fraction"] = real.broken_fraction
-    row["n_avalanches"] = len(sizes)
-    row["final_avalanche_size"] = real.final_avalanche_size
-    row["largest_avalanche"] = int(sizes.max()) if len(sizes) else 0
-    row["m0"], row["m1"], row["m2"] = real.m0, real.m1, real.m2
-    row["largest_cluster"] = int(real.cluster_sizes[0]) if len(real.cluster_sizes) else 0
-    row["method"] = real.method.encode()
-    row["wall_time"] = real.wall_time
-    row["rank"] = rank
-    row["host"] = _fit(host, 64)
-    arrays = {
-        "avalanche_size_hist": sparse_histogram(sizes, K),
-        "avalanche_lifetime_hist": sparse_histogram(real.avalanche_lifetimes, K),
-        "cluster_size_hist": sparse_histogram(real.cluster_sizes, K),
-    }
-    if layout.stress:
-        stress = np.full(L * L, np.nan)
-        stress[:len(sizes)] = real.avalanche_stress
-        arrays["avalanche_stress"] = stress
-    if row["map_row"] >= 0:
-        arrays["broken_maps"] = real.broken.astype(np.uint8)
-    row["checksum"] = checksum(row, arrays).encode()
-    return row, arrays
+    rows, arrays = encode_many([row], [real], layout, rank=rank, host=host)
+    return rows[0], arrays[0]
+
+
+def encode_many(rows, reals, layout, *, rank=0, host=""):
+    """Rows (a TASK_DTYPE array) and arrays (a dict per task) of several finished tasks.
+
+    Column by column, since a worker encodes thousands of short tasks a second: the fields of
+    the identity rows ``rows`` (IDENTITY_DTYPE or TASK_DTYPE), the results of the
+    Realizations ``reals``, then each task's histograms, stress, map and checksum.
+    """
+    n = len(rows)
+    if _BLANK is None:
+        _fresh(rows[0])
+    out = np.repeat(_BLANK, n)
+    if n:
+        given = np.array(list(rows))
+        for name in _IDENTITY:
+            out[name] = given[name]
+    sizes = [real.avalanche_sizes for real in reals]
+    out["status"] = DONE
+    out["sigma_c"] = [real.sigma_c for real in reals]
+    out["broken_fraction"] = [real.broken_fraction for real in reals]
+    out["n_avalanches"] = [len(s) for s in sizes]
+    out["final_avalanche_size"] = [real.final_avalanche_size for real in reals]
+    out["largest_avalanche"] = [int(s.max()) if len(s) else 0 for s in sizes]
+    out["m0"] = [real.m0 for real in reals]
+    out["m1"] = [real.m1 for real in reals]
+    out["m2"] = [real.m2 for real in reals]
+    out["largest_cluster"] = [int(real.cluster_sizes[0]) if len(real.cluster_sizes) else 0
+                              for real in reals]
+    out["method"] = [real.method.encode() for real in reals]
+    out["wall_time"] = [real.wall_time for real in reals]
+    out["rank"] = rank
+    out["host"] = _fit(host, 64)
+    all_arrays = []
+    for k, real in enumerate(reals):
+        L = real.L
+        hists = _sparse_histograms(np.ascontiguousarray(sizes[k], dtype=np.int64),
+                                   np.ascontiguousarray(real.avalanche_lifetimes,
+                                                        dtype=np.int64),
+                                   np.ascontiguousarray(real.cluster_sizes, dtype=np.int64),
+                                   hist_capacity(L * L))
+        arrays = dict(zip(HISTOGRAMS, hists))
+        if layout.stress:
+            stress = np.full(L * L, np.nan)
+            stress[:len(sizes[k])] = real.avalanche_stress
+            arrays["avalanche_stress"] = stress
+        if out["map_row"][k] >= 0:
+            arrays["broken_maps"] = real.broken.astype(np.uint8)
+        out["checksum"][k] = checksum(out[k], arrays).encode()
+        all_arrays.append(arrays)
+    return out, all_arrays
 
 
 def encode_failure(row, message, *, rank=0, host=""):
@@ -264,22 +329,50 @@ def _fit(text, n):
     return text.encode("utf-8", "replace")[:n].decode("utf-8", "ignore").encode()
 
 
+_SLICES = {}
+_PREFIXES = {}
+
+
+def _checked_slices(dtype):
+    """(start, stop, is text) byte ranges of a row's checked fields, in field order: numbers
+    side by side in one range, and each string alone, since numpy hands a string field over
+    without its trailing NULs (what the checksum has always hashed)."""
+    if dtype not in _SLICES:
+        out = []
+        for name in dtype.names:
+            if name not in _CHECKED_FIELDS:
+                continue
+            ftype, offset = dtype.fields[name][:2]
+            text = ftype.kind == "S"
+            if out and not text and not out[-1][2] and out[-1][1] == offset:
+                out[-1] = (out[-1][0], offset + ftype.itemsize, False)
+            else:
+                out.append((offset, offset + ftype.itemsize, text))
+        _SLICES[dtype] = out
+    return _SLICES[dtype]
+
+
 def checksum(row, arrays) -> str:
     """16 hex digits over a task's identity and results and every array it owns."""
     h = hashlib.blake2b(digest_size=8)
-    for name in _CHECKED_FIELDS:
-        if name in row.dtype.names:      # format version 1 rows have no `method`
-            h.update(np.asarray(row[name]).tobytes())
+    raw = np.asarray(row).tobytes()
+    for start, stop, text in _checked_slices(row.dtype):
+        h.update(raw[start:stop].rstrip(b"\0") if text else raw[start:stop])
     # `error` is empty in every finished row, so something there is damage: it enters the
     # checksum when not empty (and the checksums of every row ever written stand).
-    if "error" in row.dtype.names and bytes(row["error"]):
-        h.update(b"error")
-        h.update(bytes(row["error"]))
+    if "error" in row.dtype.names:
+        ftype, offset = row.dtype.fields["error"][:2]
+        error = raw[offset:offset + ftype.itemsize].rstrip(b"\0")
+        if error:
+            h.update(b"error")
+            h.update(error)
     for name in sorted(arrays):
         a = np.ascontiguousarray(arrays[name])
-        h.update(name.encode())
-        h.update(str(a.dtype).encode())
-        h.update(a.tobytes())
+        key = (name, a.dtype)
+        if key not in _PREFIXES:
+            _PREFIXES[key] = name.encode() + str(a.dtype).encode()
+        h.update(_PREFIXES[key])          # = name, then dtype: two updates in one
+        h.update(a.data)
     return h.hexdigest()
 
 
@@ -303,13 +396,44 @@ def write_result(datasets, index, row, arrays=None):
     ``datasets`` is :func:`open_datasets`' dict; ``arrays`` None writes the row alone (a
     failed task).
     """
-    group = group_name(int(row["L"]))
-    for name, a in (arrays or {}).items():
-        place = int(row["map_row"]) if name == "broken_maps" else int(row["lrow"])
-        datasets[f"{group}/{name}"][place] = a
-    # The table row last: a row that says "done" implies its arrays were written before it.
-    datasets["tasks"][index] = row
-    trace("row", index)
+    write_results(datasets, [(index, row, arrays)])
+
+
+def _runs(places):
+    """Split sorted row numbers into runs of consecutive ones: [(first, count, positions)]."""
+    order = np.argsort(places, kind="stable")
+    runs, start = [], 0
+    for k in range(1, len(order) + 1):
+        if k == len(order) or places[order[k]] != places[order[k - 1]] + 1:
+            runs.append((int(places[order[start]]), k - start, order[start:k]))
+            start = k
+    return runs
+
+
+def write_results(datasets, items):
+    """Write the rows and arrays of several tasks, ``items`` = [(index, row, arrays or None)],
+    each run of consecutive rows of a dataset in one write (a bundle's tasks mostly own
+    consecutive rows): every array first, the table rows last, so that a row that says "done"
+    implies its arrays were written before it."""
+    by_dataset = {}
+    for index, row, arrays in items:
+        group = group_name(int(row["L"]))
+        for name, a in (arrays or {}).items():
+            place = int(row["map_row"]) if name == "broken_maps" else int(row["lrow"])
+            by_dataset.setdefault(f"{group}/{name}", []).append((place, a))
+    for path, entries in by_dataset.items():
+        places = np.array([p for p, _ in entries])
+        for first, count, at in _runs(places):
+            block = np.stack([entries[k][1] for k in at])
+            datasets[path][first:first + count] = block
+    indices = np.array([index for index, _, _ in items])
+    for first, count, at in _runs(indices):
+        block = np.empty(count, dtype=TASK_DTYPE)
+        for j, k in enumerate(at):
+            block[j] = items[k][1]
+        datasets["tasks"][first:first + count] = block
+    for index, _, _ in items:
+        trace("row", index)
 
 
 def read_result(f, index, row=None):

@@ -23,34 +23,45 @@ import traceback
 import sim
 
 from .inject import inject
-from .store import encode, encode_failure
+from .store import encode, encode_failure, encode_many
 
 TAG_TASK, TAG_RESULT = 11, 12
 
 
-def run_task(row, spec, layout, rank):
-    """Simulate one task row. Returns ("done", row, arrays) or ("failed", row, traceback).
+HOST = socket.gethostname()
 
-    For tests of failure handling, ``FBMSWEEP_INJECT`` (:mod:`campaign.inject`) can make a
-    task raise, crash, hang or sleep first.
-    """
-    host = socket.gethostname()
+
+def simulate_task(row, spec):
+    """The Realization of one task row (``FBMSWEEP_INJECT`` may make it raise, crash, hang or
+    sleep first: :mod:`campaign.inject`)."""
+    inject(row["id"].decode())
+    return sim.simulate(int(row["L"]), float(row["gamma"]), rho=spec.rho, sigma0=spec.sigma0,
+                        seed=int(row["seed"]), method=spec.method)
+
+
+def run_task(row, spec, layout, rank):
+    """Simulate one task row. Returns ("done", row, arrays) or ("failed", row, traceback)."""
     try:
-        inject(row["id"].decode())
-        real = sim.simulate(int(row["L"]), float(row["gamma"]), rho=spec.rho,
-                            sigma0=spec.sigma0, seed=int(row["seed"]),
-                            method=spec.method)
-        out, arrays = encode(row, real, layout, rank=rank, host=host)
-        out["finished"] = time.time()
-        return "done", out, arrays
+        real = simulate_task(row, spec)
     # A failing task is recorded and the campaign goes on; a stray sys.exit() is a failure too.
     except (Exception, SystemExit) as exc:  # noqa: BLE001
         return failure(row, f"{type(exc).__name__}: {exc}", rank, traceback.format_exc())
+    out, arrays = encode(row, real, layout, rank=rank, host=HOST)
+    out["finished"] = time.time()
+    return "done", out, arrays
+
+
+def warm_up(spec):
+    """Load (or compile) the kernels this spec's tasks will run, before the first task: on a
+    cold start that takes a second per process, which would otherwise stall the first bundles
+    of every worker at once."""
+    for method in sorted({sim.resolve_method(int(L), 1.0, spec.method) for L in spec.Ls}):
+        sim.simulate(9, 1.0, seed=0, method=method)
 
 
 def failure(row, message, rank, detail=None):
     """("failed", the task's row marking it failed with ``message``, ``detail``)."""
-    out = encode_failure(row, message, rank=rank, host=socket.gethostname())
+    out = encode_failure(row, message, rank=rank, host=HOST)
     out["finished"] = time.time()
     return "failed", out, detail or message
 
@@ -103,24 +114,36 @@ def run_isolated(row, spec, layout, rank, timeout):
 
 
 def run_bundle(bundle, spec, layout, rank, write=None, sync=None):
-    """Run the tasks of a bundle; write their rows with ``write`` and make them durable with
-    one ``sync`` (parallel store), or leave that to the manager (``write`` None).
+    """Run the tasks of a bundle; write their rows with ``write([(index, row, arrays)])`` and
+    make them durable with one ``sync`` (parallel store), or leave that to the manager
+    (``write`` None).
 
     Returns the message for the manager: {"outcomes": [(kind, index, row, extra)], "ioerror":
     None or why the rows could not be written (then nothing of this bundle is confirmed)}.
     """
-    outcomes = []
+    outcomes, finished = [], []
     for index, row in bundle["tasks"]:
         if bundle.get("isolate"):
-            kind, out, extra = run_isolated(row, spec, layout, rank, bundle["timeout"])
-        else:
-            kind, out, extra = run_task(row, spec, layout, rank)
-        outcomes.append((kind, index, out, extra))
+            outcomes.append((index,) + run_isolated(row, spec, layout, rank, bundle["timeout"]))
+            continue
+        try:
+            finished.append((index, row, simulate_task(row, spec)))
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - recorded, as in run_task
+            outcomes.append((index,) + failure(row, f"{type(exc).__name__}: {exc}", rank,
+                                               traceback.format_exc()))
+    if finished:        # encoded together: a bundle of short tasks is thousands of rows
+        rows, arrays = encode_many([row for _, row, _ in finished],
+                                   [real for _, _, real in finished], layout, rank=rank,
+                                   host=HOST)
+        rows["finished"] = time.time()
+        outcomes += [(index, "done", rows[k], arrays[k])
+                     for k, (index, _, _) in enumerate(finished)]
+    outcomes = [(kind, index, out, extra) for index, kind, out, extra in outcomes]
     ioerror = None
     if write is not None:
         try:
-            for kind, index, out, extra in outcomes:
-                write(index, out, extra if kind == "done" else None)
+            write([(index, out, extra if kind == "done" else None)
+                   for kind, index, out, extra in outcomes])
             sync()                            # durable before the manager confirms them
         except OSError as exc:
             ioerror = f"{exc.strerror or exc} ({getattr(exc, 'filename', None) or 'file'})"

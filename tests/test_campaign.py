@@ -39,11 +39,13 @@ def reference(tmp_path_factory):
     return str(folder / "t.h5")
 
 
+@pytest.mark.parametrize("bundle", ["1", "0"], ids=["bundles", "one-at-a-time"])
 @pytest.mark.parametrize("store", STORES)
 @pytest.mark.parametrize("ranks", [1, 2, 3])
-def test_ranks_and_stores_give_the_same_file(tmp_path, ranks, store, reference):
+def test_ranks_and_stores_give_the_same_file(tmp_path, ranks, store, bundle, reference):
     spec = write_spec(str(tmp_path))
-    p = run_campaign_cli("run", spec, "--store", store, ranks=ranks, check=0)
+    p = run_campaign_cli("run", spec, "--store", store, "--bundle-seconds", bundle,
+                         ranks=ranks, check=0)
     assert "campaign complete: 18 tasks" in p.stderr
     out = str(tmp_path / "t.h5")
     assert_files_equal(out, reference)
@@ -342,7 +344,9 @@ def test_manifest_of_a_deleted_file_is_kept_aside(tmp_path):
 
 
 def test_grace_period_over_aborts_with_exit_3(tmp_path):
-    spec = write_spec(str(tmp_path), gamma="[2.2]", L="[257]", realizations=3, maps=0)
+    # The direct method: an L = 257 task takes seconds, well past the grace period.
+    spec = write_spec(str(tmp_path), gamma="[2.2]", L="[257]", realizations=3, maps=0,
+                      extra="method: direct\n")
     out = str(tmp_path / "t.h5")
     proc = subprocess.Popen(campaign_cmd("run", spec, "--grace", "0.2s", ranks=2),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,

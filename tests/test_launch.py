@@ -1,6 +1,8 @@
 """What the batch script relies on, without a Slurm: the world check, `status --counts`, exit 5."""
 import os
+import re
 import subprocess
+import sys
 
 import pytest
 
@@ -76,5 +78,24 @@ def test_nothing_fits_the_time_limit_is_exit_5(tmp_path):
     assert run_campaign_cli("status", spec, "--counts", check=3).stdout == "1 0 1 2\n"
     # Now nothing fits from the start: more runs of this length cannot help.
     p = run_campaign_cli("run", spec, "--time-limit", "20s", check=5)
-    assert ("no pending task fits in the time limit (20 s left): the shortest, "
-            "L513-g2.2-r0, is estimated at 51 s") in p.stderr
+    # (20 s less the start-up: 19 on a busy machine)
+    assert re.search(r"no pending task fits in the time limit \((19|20) s left\): the "
+                     r"shortest, L513-g2\.2-r0, is estimated at 51 s", p.stderr), p.stderr
+
+
+def test_a_stop_signal_while_starting_is_noted_and_stops_the_run_at_once():
+    """Slurm's warning may come before the run has its handlers (up to a minute early): from
+    the first line of `run` it is noted, and the run then stops at once instead of dying."""
+    code = ("import os, signal\n"
+            "from campaign.signals import catch_early\n"
+            "catch_early()\n"
+            "os.kill(os.getpid(), signal.SIGUSR1)       # while 'importing numba'\n"
+            "from campaign.scheduler import StopFlag\n"
+            "flag = StopFlag()\n"
+            "print(flag.reason)\n"
+            "flag.install()\n"
+            "print(flag.reason)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["None", "SIGUSR1"]

@@ -28,10 +28,12 @@ VENV = os.path.dirname(os.path.dirname(sys.executable))
 
 # The long campaigns of cases 2 and 3: small tasks made to take 0.25 s each by sleeping first
 # (FBMSWEEP_INJECT), so that their length is set by the clock, not by how busy the two cores
-# are. Case 2, two workers: 320 tasks, 40 s, more than the 10-28 s before the first warning.
+# are. Case 2, two workers: 800 tasks, 100 s, more than the 30-90 s before the first warning in
+# a 2-minute allocation (the warning may come up to 60 s early, sbatch(1): with --time=1 and a
+# lead of 30 s it came 2 s after a requeued job started, before any task could finish).
 # Case 3, one worker: 400 tasks, 100 s, more than the 83-88 s before the kill.
 SLOW = {"FBMSWEEP_INJECT": "sleep0.25:*"}
-LONG = {"signal": dict(gamma="[0.0, 1.0, 2.2, 9.0]", L="[9, 17]", realizations=40),
+LONG = {"signal": dict(gamma="[0.0, 1.0, 2.2, 9.0]", L="[9, 17]", realizations=100),
         "nosignal": dict(gamma="[0.0, 1.0, 2.2, 9.0]", L="[9, 17]", realizations=50)}
 
 
@@ -81,7 +83,7 @@ def jobs(cluster, tmp_path_factory):
     out["small"] = (_sbatch(cluster, case["small"], spec, "--ntasks=3", "--time=10"), spec)
 
     spec = write_spec(case["signal"], name="long", **LONG["signal"])
-    out["signal"] = (_sbatch(cluster, case["signal"], spec, "--ntasks=3", "--time=1",
+    out["signal"] = (_sbatch(cluster, case["signal"], spec, "--ntasks=3", "--time=2",
                              "--signal=USR1@30", env={"FBMSWEEP_LEAD": "30", **SLOW}), spec)
 
     # Signal disabled as a user would do it: the --signal line deleted, the lead set to 0.
@@ -156,7 +158,7 @@ def _assert_resumed_to_completion(info, text, h5, reference, total):
 
 def test_signalled_campaign_requeues_and_completes(cluster, jobs):
     info, text, spec, h5 = _finish(cluster, jobs, "signal", 480)
-    _assert_resumed_to_completion(info, text, h5, jobs[1]["signal"], 320)
+    _assert_resumed_to_completion(info, text, h5, jobs[1]["signal"], 800)
     assert "stopping: signal SIGUSR1" in text                   # drained on the warning
     # slurmstepd's "*** STEP j.0 ON node CANCELLED AT time ***" would follow a SIGTERM warning
     # although the step runs on; "... CANCELLED AT time DUE TO JOB REQUEUE ***" is true.
