@@ -20,8 +20,13 @@ def _parser():
     s.add_argument("--csv", metavar="OUT", help="also write the table as CSV")
     s.add_argument("--exclude-largest", action="store_true",
                    help="moments without each realization's largest cluster")
-    s = sub.add_parser("crossover", help="gamma* per L and pooled, alpha(gamma), tau")
-    s.add_argument("file")
+    s = sub.add_parser("crossover",
+                       help="gamma* per L and pooled, its L -> infinity limit, the peak's height "
+                            "and width against L, alpha(gamma), tau, GLS bursts; several files "
+                            "(one per threshold distribution) give gamma* per distribution")
+    s.add_argument("file", nargs="+")
+    s.add_argument("--out", metavar="DIR", help="also write the crossover figures with CSVs")
+    s.add_argument("--format", choices=("png", "pdf"), default="png")
     s = sub.add_parser("reproduce", help="Markdown table: the paper's numbers against ours")
     s.add_argument("file")
     s = sub.add_parser("figures", help="Figs. 1-6, 8 and the FSS collapses, with CSVs")
@@ -50,11 +55,11 @@ def main_summary(args):
 
 def crossover_report(path, n_boot=1000):
     """The text of `fbm-analysis crossover`: gamma*, alpha(gamma), tau around gamma*."""
-    from .fits import fit_powerlaw, fit_sigma_lnN, gls_strength, peak_position
-    from .load import campaign_attr, load_histograms, load_realizations
+    from .fits import fit_powerlaw, fit_sigma_lnN, peak_position
+    from .load import campaign_disorder, load_histograms, load_realizations
     from .stats import summary
     df = load_realizations(path)
-    rho = float(campaign_attr(path, "rho", 2.0))
+    disorder = campaign_disorder(path)
     lines = []
     peaks = peak_position(df, n_boot=n_boot)
     lines.append("position gamma* of the maximum of <m2>/<m1> (bootstrap over realizations):")
@@ -71,10 +76,12 @@ def crossover_report(path, n_boot=1000):
                          f",  sigma_inf = {r.sigma_inf:.4f} +- {r.sigma_inf_err:.4f}"
                          f"  ({int(r.n_sizes)} sizes)")
         gls = fits[fits["gamma"] == 0.0]
+        form = ("(rho e)^(-1/rho)" if disorder.distribution == "weibull"
+                else "max x (1 - P(x))")
         if len(gls):
             lines.append(f"  GLS check: sigma_inf(gamma=0) = {gls.sigma_inf.iloc[0]:.4f} +- "
-                         f"{gls.sigma_inf_err.iloc[0]:.4f} vs (rho e)^(-1/rho) = "
-                         f"{gls_strength(rho):.5f}")
+                         f"{gls.sigma_inf_err.iloc[0]:.4f} vs {form} = "
+                         f"{disorder.gls_strength():.5f}")
     else:
         lines.append("sigma_c(N): needs at least two sizes L")
     L = int(df["L"].max())
@@ -96,8 +103,107 @@ def crossover_report(path, n_boot=1000):
     return "\n".join(lines)
 
 
+def beyond_report(path, n_boot=1000):
+    """The part of `fbm-analysis crossover` beyond the paper: the peak's shape against L, the
+    limit gamma*_inf, sigma_c near gamma* in scaling form, and the GLS bursts."""
+    from .crossover import fit_gamma_inf, gls_bursts, peak_shapes, power_of_L, sigma_collapse
+    from .load import campaign_disorder, load_histograms, load_realizations
+    from .stats import summary
+    df = load_realizations(path)
+    disorder = campaign_disorder(path)
+    lines = [f"beyond the paper ({disorder.describe()}):"]
+    shapes = peak_shapes(df, n_boot=n_boot)
+    if not shapes:
+        return "\n".join(lines + ["  the peak needs three gamma values or more at some L"])
+    lines.append("  peak of <m2>/<m1> per L (bootstrap over realizations; half width at half "
+                 "height of the parabola through the top five points):")
+    lines.append(f"  {'L':>6} {'n':>5}  {'gamma*':>16}  {'height':>18}  {'half width':>16}")
+    for sh in shapes:
+        lines.append(f"  {sh.L:>6} {sh.n:>5}  {sh.gamma_star:7.3f} +- {sh.gamma_star_err:5.3f}"
+                     f"  {sh.height:8.4g} +- {sh.height_err:6.2g}  {sh.width:6.3f} +- "
+                     f"{sh.width_err:5.3f}")
+    try:
+        fit = fit_gamma_inf(shapes)
+    except ValueError as exc:
+        fit = None
+        lines.append(f"  gamma*(L) for L -> infinity: {exc}")
+    if fit is not None:
+        if fit.pinned:
+            lines.append(f"  gamma*(L) = gamma*_inf + a L^(-1/nu): gamma*_inf = "
+                         f"{fit.gamma_inf:.3f} +- {fit.gamma_inf_err:.3f}, 1/nu = "
+                         f"{fit.inv_nu:.2f} +- {fit.inv_nu_err:.2f} (chi2/dof {fit.chi2:.2g})")
+        else:
+            lines.append(f"  gamma*(L) = gamma*_inf + a L^(-1/nu): the data cannot pin nu "
+                         f"({fit.why})")
+        fixed = ", ".join(f"1/nu = {k:g}: {b:.3f} +- {db:.3f} (chi2/dof {red:.2g})"
+                          for k, (b, db, red) in fit.fixed.items())
+        lines.append(f"    gamma*_inf with 1/nu fixed: {fixed}")
+    if len(shapes) >= 2:
+        L = [sh.L for sh in shapes]
+        k, dk, red = power_of_L(L, [sh.height for sh in shapes],
+                                [sh.height_err for sh in shapes])
+        lines.append(f"  peak height ~ L^k: k = {k:.3f} +- {dk:.3f} (chi2/dof {red:.2g}; k > 0 "
+                     "at a critical point, 0 at a crossover)")
+        k, dk, red = power_of_L(L, [sh.width for sh in shapes], [sh.width_err for sh in shapes])
+        lines.append(f"  peak half width ~ L^k: k = {k:.3f} +- {dk:.3f} (chi2/dof {red:.2g}; "
+                     "-1/nu < 0 at a critical point)")
+    t = summary(df, n_boot=n_boot)
+    try:
+        curves, res = sigma_collapse(t, shapes)
+        p, e = res.params, res.errors
+        lines.append(f"  sigma_c = L^b F((gamma - gamma_c) L^(1/nu)) within 0.3 of gamma*: "
+                     f"gamma_c = {p[0]:.3f} +- {e[0]:.3f}, 1/nu = {p[1]:.2f} +- {e[1]:.2f}, "
+                     f"b = {p[2]:.3f} +- {e[2]:.3f} (S = {res.quality:.2g}, {len(curves)} sizes)")
+    except ValueError as exc:
+        lines.append(f"  sigma_c scaling form: {exc}")
+    hists = load_histograms(path, "avalanche_size", df)
+    _, fits = gls_bursts(hists, df, disorder)
+    for L, (x2, dof, pval, (s0, s1)) in sorted(fits.items()):
+        lines.append(f"  GLS bursts, gamma = 0, L = {L}, against Hemmer-Hansen for "
+                     f"{disorder.describe()}: chi2/dof = {x2 / dof:.3g} ({dof} sizes s = "
+                     f"{s0} .. {s1}, p = {pval:.3g})")
+    return "\n".join(lines)
+
+
+def disorder_table(paths, n_boot=1000):
+    """gamma* per threshold distribution: one line per campaign file."""
+    from .crossover import fit_gamma_inf, peak_shapes
+    from .fits import peak_position
+    from .load import campaign_disorder, load_realizations
+    lines = ["gamma* per threshold distribution (bootstrap errors):",
+             f"  {'distribution':<32} {'largest L':>9}  {'gamma*(largest L)':>17}  "
+             f"{'pooled gamma*':>15}  {'gamma*_inf (1/nu = 1)':>21}"]
+    for path in paths:
+        df = load_realizations(path)
+        d = campaign_disorder(path)
+        peaks = peak_position(df, n_boot=n_boot)
+        shapes = peak_shapes(df, n_boot=n_boot)
+        inf = "-"
+        try:
+            b, db, _ = fit_gamma_inf(shapes).fixed[1.0]
+            inf = f"{b:.3f} +- {db:.3f}"
+        except ValueError:          # fewer than two sizes with an error
+            pass
+        big = peaks[-2]
+        lines.append(f"  {d.describe():<32} {big.L:>9}  {big.gamma_star:8.3f} +- {big.err:.3f}"
+                     f"  {peaks[-1].gamma_star:6.3f} +- {peaks[-1].err:.3f}  {inf:>21}")
+    return "\n".join(lines)
+
+
 def main_crossover(args):
-    print(crossover_report(args.file, args.bootstrap))
+    for k, path in enumerate(args.file):
+        if len(args.file) > 1:
+            print(("\n" if k else "") + f"== {path}")
+        print(crossover_report(path, args.bootstrap))
+        print(beyond_report(path, args.bootstrap))
+    if len(args.file) > 1:
+        print()
+        print(disorder_table(args.file, args.bootstrap))
+    if args.out:
+        from .figures import crossover_figures
+        os.makedirs(args.out, exist_ok=True)
+        for stem in crossover_figures(args.file, args.out, args.format, args.bootstrap):
+            print(f"written {stem}.{args.format} and {stem}.csv")
     return 0
 
 

@@ -7,6 +7,7 @@ support the figure.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import matplotlib
@@ -18,9 +19,9 @@ import pandas as pd  # noqa: E402
 
 from sim import label_clusters  # noqa: E402
 
-from .fits import fit_sigma_lnN, gls_strength, peak_position  # noqa: E402
+from .fits import _weighted_line, fit_sigma_lnN, peak_position  # noqa: E402
 from .fss import avalanche_scale, collapse, log_binned, peak_scale  # noqa: E402
-from .load import campaign_attr, load_histograms, load_maps, load_realizations  # noqa: E402
+from .load import campaign_disorder, load_histograms, load_maps, load_realizations  # noqa: E402
 from .stats import summary  # noqa: E402
 
 
@@ -39,7 +40,7 @@ class Data:
     path: str
     df: pd.DataFrame
     table: pd.DataFrame
-    rho: float
+    disorder: object            # sim.Disorder of the campaign
     n_boot: int = 1000
     _hists: dict = field(default_factory=dict)
     _peaks: list = None
@@ -47,8 +48,8 @@ class Data:
     @classmethod
     def load(cls, path, n_boot=1000):
         df = load_realizations(path)
-        rho = float(campaign_attr(path, "rho", 2.0))
-        return cls(path=path, df=df, table=summary(df, n_boot=n_boot), rho=rho, n_boot=n_boot)
+        return cls(path=path, df=df, table=summary(df, n_boot=n_boot),
+                   disorder=campaign_disorder(path), n_boot=n_boot)
 
     def hist(self, kind):
         if kind not in self._hists:
@@ -94,7 +95,7 @@ def _sizes_colors(Ls):
 
 
 def fig1_strength(data, stem, fmt):
-    """Fig. 1: sigma_c vs gamma for every L, with the GLS value (rho e)^(-1/rho)."""
+    """Fig. 1: sigma_c vs gamma for every L, with the GLS value (rho e)^(-1/rho) (Weibull)."""
     t = data.table
     if t["gamma"].nunique() < 2:
         raise MissingData("Fig. 1 needs at least two gamma values")
@@ -103,8 +104,10 @@ def fig1_strength(data, stem, fmt):
     for L, g in t.groupby("L"):
         ax.errorbar(g["gamma"], g["sigma_c"], yerr=g["sigma_c_err"], marker="o", ms=3,
                     capsize=2, color=colors[L], label=f"L = {L}")
-    gls = gls_strength(data.rho)
-    ax.axhline(gls, color="k", ls="--", lw=1, label=f"GLS $(\\rho e)^{{-1/\\rho}}$ = {gls:.4f}")
+    gls = data.disorder.gls_strength()
+    form = (r"$(\rho e)^{-1/\rho}$" if data.disorder.distribution == "weibull"
+            else r"$\max_x x(1-P(x))$")
+    ax.axhline(gls, color="k", ls="--", lw=1, label=f"GLS {form} = {gls:.4f}")
     ax.set_xlabel(r"$\gamma$")
     ax.set_ylabel(r"$\sigma_c$")
     ax.legend(fontsize=8)
@@ -375,3 +378,123 @@ FIGURES = {
     "fss_avalanche_collapse": fig_fss_avalanches,
     "fss_m2m1_collapse": fig_fss_peak,
 }
+
+
+# --- beyond the paper: fbm-analysis crossover --out (docs/CROSSOVER.md) -----------------------
+
+def crossover_figures(paths, out, fmt="png", n_boot=1000):
+    """The crossover figures of one or more campaign files (one per threshold distribution):
+    gamma*(L) with its L -> infinity fits, the peak's height and width against L, sigma_c near
+    gamma* in scaling form, and the GLS bursts against Hemmer and Hansen. Returns the stems
+    written (each with a CSV)."""
+    from .crossover import fit_gamma_inf, gls_bursts, peak_shapes, sigma_collapse
+
+    runs = []
+    for path in paths:
+        df = load_realizations(path)
+        shapes = peak_shapes(df, n_boot=n_boot)
+        if shapes:
+            runs.append((path, df, campaign_disorder(path), shapes))
+    if not runs:
+        raise MissingData("no file has three gamma values or more at any L")
+    written = []
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    rows = []
+    for path, df, d, shapes in runs:
+        L = np.array([s.L for s in shapes], dtype=float)
+        g = np.array([s.gamma_star for s in shapes])
+        e = np.array([s.gamma_star_err for s in shapes])
+        line = ax.errorbar(1 / L, g, yerr=e, fmt="o", ms=4, capsize=2, label=d.describe())
+        ok = e > 0
+        if ok.sum() >= 2:           # the line gamma* = gamma*_inf + a/L (1/nu = 1)
+            b, db, _ = fit_gamma_inf(shapes).fixed[1.0]
+            x = np.linspace(0, 1 / L.min(), 50)
+            (a, _), _, _ = _weighted_line(1 / L[ok], g[ok], e[ok])
+            ax.plot(x, b + a * x, "--", lw=1, color=line[0].get_color())
+            ax.errorbar([0], [b], yerr=[db], fmt="s", ms=4, capsize=2,
+                        color=line[0].get_color(), mfc="none")
+        for s in shapes:
+            rows.append({"file": os.path.basename(path), "distribution": d.describe(),
+                         "L": s.L, "realizations": s.n, "gamma_star": s.gamma_star,
+                         "gamma_star_err": s.gamma_star_err, "height": s.height,
+                         "height_err": s.height_err, "half_width": s.width,
+                         "half_width_err": s.width_err})
+    ax.set_xlabel("1/L")
+    ax.set_ylabel(r"$\gamma^*$ (maximum of $\langle m_2\rangle/\langle m_1\rangle$)")
+    ax.set_xlim(left=-0.001)
+    ax.legend(fontsize=7)
+    stem = os.path.join(out, "crossover_gamma_star")
+    _save(fig, stem, fmt, pd.DataFrame(rows))
+    written.append(stem)
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.8))
+    for path, df, d, shapes in runs:
+        L = [s.L for s in shapes]
+        a1.errorbar(L, [s.height for s in shapes], yerr=[s.height_err for s in shapes],
+                    fmt="o-", ms=4, capsize=2, label=d.describe())
+        a2.errorbar(L, [s.width for s in shapes], yerr=[s.width_err for s in shapes],
+                    fmt="o-", ms=4, capsize=2, label=d.describe())
+    for ax, name in ((a1, r"peak height of $\langle m_2\rangle/\langle m_1\rangle$"),
+                     (a2, "peak half width in $\\gamma$")):
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel("L")
+        ax.set_ylabel(name)
+    a1.legend(fontsize=7)
+    stem = os.path.join(out, "crossover_peak_shape")
+    _save(fig, stem, fmt, pd.DataFrame(rows))
+    written.append(stem)
+
+    path, df, d, shapes = runs[0]
+    try:
+        curves, res = sigma_collapse(summary(df, n_boot=n_boot), shapes)
+    except ValueError:
+        curves = None
+    if curves:
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        colors = _sizes_colors([c[0] for c in curves])
+        crows = []
+        for L, g, r, dr in curves:
+            X, Y, dY = peak_scale(L, g, r, dr, res.params)
+            ax.errorbar(X, Y, yerr=dY, fmt="o-", ms=3, capsize=2, color=colors[L],
+                        label=f"L = {L}")
+            crows.append(pd.DataFrame({"L": L, "gamma": g, "sigma_c": r, "x": X, "y": Y}))
+        p, e = res.params, res.errors
+        ax.set_xlabel(r"$(\gamma - \gamma_c) L^{1/\nu}$")
+        ax.set_ylabel(r"$L^{-b}\,\sigma_c$")
+        ax.set_title(f"{d.describe()}: $\\gamma_c$ = {p[0]:.3f}$\\pm${e[0]:.3f}, 1/$\\nu$ = "
+                     f"{p[1]:.2f}$\\pm${e[1]:.2f}, b = {p[2]:.3f}$\\pm${e[2]:.3f}", fontsize=8)
+        ax.legend(fontsize=7)
+        stem = os.path.join(out, "crossover_sigma_collapse")
+        _save(fig, stem, fmt, pd.concat(crows, ignore_index=True).assign(**res.as_dict()))
+        written.append(stem)
+
+    frames = []
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for path, df, d, shapes in runs:
+        frame, fits = gls_bursts(load_histograms(path, "avalanche_size", df), df, d)
+        if not len(frame):
+            continue
+        L = int(frame["L"].max())
+        f = frame[frame["L"] == L]
+        fibers = float(df[(df["gamma"] == 0.0) & (df["L"] == L)]["N"].sum())
+        s, D, dD = log_binned(f["s"].to_numpy(), f["observed"].to_numpy(), 1)
+        line = ax.errorbar(s, D / fibers, yerr=dD / fibers, fmt="o", ms=3, capsize=2,
+                           label=f"{d.describe()}, L = {L}")
+        x2, dof, pval, _ = fits[L]
+        ax.plot(f["s"], f["expected"] / fibers, "-", lw=1, color=line[0].get_color(),
+                label=f"Hemmer-Hansen, $\\chi^2$/dof = {x2 / dof:.2g}")
+        frames.append(frame.assign(distribution=d.describe(), file=os.path.basename(path)))
+    if frames:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("avalanche size s")
+        ax.set_ylabel(r"$D(s)/N$ at $\gamma = 0$")
+        ax.legend(fontsize=6)
+        stem = os.path.join(out, "crossover_gls_bursts")
+        _save(fig, stem, fmt, pd.concat(frames, ignore_index=True))
+        written.append(stem)
+    else:
+        plt.close(fig)
+    return written

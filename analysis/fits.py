@@ -168,6 +168,17 @@ def gls_strength(rho):
     return (rho * math.e) ** (-1.0 / rho)
 
 
+def gls_law(disorder):
+    """The GLS limits (N -> infinity) of a threshold distribution, named for tables:
+    ((formula, sigma_c), (formula, broken fraction)). Weibull keeps the paper's closed forms."""
+    if disorder.distribution == "weibull":
+        rho = disorder.rho
+        return (("(ρe)^(−1/ρ)", gls_strength(rho) * disorder.sigma0),
+                ("1 − e^(−1/ρ)", 1 - math.exp(-1 / rho)))
+    return (("max x (1 − P(x))", disorder.gls_strength()),
+            ("P(x_c)", disorder.gls_broken_fraction()))
+
+
 # --- the position gamma* of the maximum of m2/m1 ----------------------------------------------
 
 @dataclass

@@ -32,6 +32,24 @@ def campaign_attr(path, key, default=None):
     return value.item() if isinstance(value, np.generic) else value
 
 
+def campaign_disorder(path):
+    """The threshold distribution of a campaign file (``sim.Disorder``), from its root
+    attributes; files made before uniform thresholds existed are Weibull."""
+    import sim
+    with open_campaign(path) as f, reading(path, CampaignFileError):
+        attrs = {k: f.attrs[k] for k in ("distribution", "rho", "sigma0", "low", "high")
+                 if k in f.attrs}
+    attrs = {k: v.item() if isinstance(v, np.generic) else v for k, v in attrs.items()}
+    dist = attrs.get("distribution", "weibull")
+    dist = dist.decode() if isinstance(dist, bytes) else dist
+    try:
+        return sim.Disorder(dist, **{k: float(attrs[k]) for k in sim.disorder.PARAMETERS.get(
+            dist, ()) if k in attrs})
+    except ValueError as exc:
+        raise CampaignFileError(f"{path}: its threshold distribution cannot be read: {exc}") \
+            from None
+
+
 def load_realizations(path) -> pd.DataFrame:
     """One row per finished task: gamma, L, N, realization, seed, sigma_c, broken_fraction,
     n_avalanches, final_avalanche_size, largest_avalanche, m0, m1, m2, largest_cluster,

@@ -1,12 +1,11 @@
 """The reproduction table of docs/REPRODUCTION.md: the paper's numbers against ours."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
-from .fits import fit_powerlaw, fit_sigma_lnN, gls_strength, peak_position
-from .load import campaign_attr, load_histograms, load_realizations
+from .fits import fit_powerlaw, fit_sigma_lnN, gls_law, peak_position
+from .load import campaign_disorder, load_histograms, load_realizations
 from .stats import summary
 
 
@@ -24,7 +23,7 @@ def _pm(value, err, digits=4):
 def reproduction_table(path, n_boot=1000) -> str:
     """A Markdown table, paper against this campaign, every number with its uncertainty."""
     df = load_realizations(path)
-    rho = float(campaign_attr(path, "rho", 2.0))
+    (s_form, s_gls), (b_form, b_gls) = gls_law(campaign_disorder(path))
     t = summary(df, n_boot=n_boot)
     Ls = sorted(df["L"].unique())
     rows = [("quantity", "paper / theory", "this campaign")]
@@ -33,7 +32,7 @@ def reproduction_table(path, n_boot=1000) -> str:
     g0 = float(gls["gamma"].iloc[0])
     for _, r in gls.iterrows():
         rows.append((f"σ_c, γ = {g0:g}, L = {int(r.L)}",
-                     f"(ρe)^(−1/ρ) = {gls_strength(rho):.5f} (N → ∞)",
+                     f"{s_form} = {s_gls:.5f} (N → ∞)",
                      _pm(r.sigma_c, r.sigma_c_err)))
     fits = fit_sigma_lnN(t)
     gls_fit = fit_sigma_lnN(t, x_of_N=lambda N: N ** (-2.0 / 3.0))
@@ -41,14 +40,14 @@ def reproduction_table(path, n_boot=1000) -> str:
         f0 = table[table["gamma"] == g0] if len(table) else table
         if len(f0):
             f0 = f0.iloc[0]
-            rows.append((f"σ_∞ from σ_c = σ_∞ + {form}, γ = {g0:g}", f"{gls_strength(rho):.5f}",
+            rows.append((f"σ_∞ from σ_c = σ_∞ + {form}, γ = {g0:g}", f"{s_gls:.5f}",
                          f"{_pm(f0.sigma_inf, f0.sigma_inf_err)} (χ²/dof {f0.chi2:.2g})"))
             if table is fits:
                 rows.append((f"α (L-dependence of σ_c), γ = {g0:g}", "0 (size-independent)",
                              _pm(f0.alpha, f0.alpha_err)))
     for _, r in gls.iterrows():
         rows.append((f"broken fraction at failure, γ = {g0:g}, L = {int(r.L)}",
-                     f"1 − e^(−1/ρ) = {1 - math.exp(-1 / rho):.4f} (N → ∞)",
+                     f"{b_form} = {b_gls:.4f} (N → ∞)",
                      _pm(r.broken_fraction, r.broken_fraction_err)))
 
     peaks = peak_position(df, n_boot=n_boot)

@@ -24,10 +24,10 @@ def file_size_estimate(spec) -> int:
     """Bytes of the campaign file of a spec once every task exists (datasets are allocated
     in full when created), plus a small allowance for metadata."""
     layout = Layout(spec.maps, spec.stress)
-    n_rows = len(spec.gammas) * spec.realizations
     n_maps = len(spec.gammas) * spec.maps
     total = n_tasks(spec) * (TASK_DTYPE.itemsize + PER_ROW)
-    total += sum(layout.nbytes(L, n_rows, n_maps) for L in spec.Ls)
+    total += sum(layout.nbytes(L, len(spec.gammas) * spec.realizations_at(L), n_maps)
+                 for L in spec.Ls)
     return total + 32 * 1024                               # headers (measured)
 
 
@@ -37,10 +37,15 @@ def plan_text(spec) -> str:
     pending = len(plan.todo)
     Ls, counts = np.unique(plan.todo.rows["L"], return_counts=True)
     cost = expected_cost(plan.todo.rows["L"], spec.method)
+    if spec.realizations_by_L:
+        per_L = ", ".join(f"{R} at L = {L}" for L, R in zip(spec.Ls, spec.realizations_by_L))
+        grid = f"{len(spec.gammas)} gamma x realizations ({per_L})"
+    else:
+        grid = f"{len(spec.gammas)} gamma x {len(spec.Ls)} L x {spec.realizations} realizations"
     lines = [
         f"campaign {spec.name}: {spec.output}",
-        f"  grid: {len(spec.gammas)} gamma x {len(spec.Ls)} L x {spec.realizations} "
-        f"realizations = {plan.total} tasks",
+        f"  grid: {grid} = {plan.total} tasks",
+        f"  thresholds: {spec.disorder.describe()}",
         f"  done {plan.done}, failed {plan.failed}, pending {pending}"
         + (f" (of which {len(plan.redo)} to redo)" if plan.redo else ""),
         f"  estimated cost of the pending tasks: {cost / 3600:.3g} core-hours "

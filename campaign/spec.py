@@ -29,9 +29,12 @@ class Spec:
     path : absolute path of the spec file; ``output`` is resolved relative to its folder.
     text : the spec file's text, stored in the campaign file as provenance.
     name, output, seed : campaign name, absolute output path, master seed.
-    rho, sigma0, distribution : the threshold distribution (Weibull shape and scale).
+    disorder : the threshold distribution (``sim.Disorder``); ``rho``, ``sigma0`` and
+        ``distribution`` read it.
     gammas : sorted tuple of the gamma values; Ls : sorted tuple of the sizes.
-    realizations : realizations per (gamma, L), numbered 0 .. realizations-1.
+    realizations : realizations per (gamma, L), numbered 0 .. realizations-1 (with a count per
+        L, the largest; :meth:`realizations_at` gives each L's).
+    realizations_by_L : the count of each L of ``Ls`` when the spec gives one per L, else ().
     maps : broken-fiber maps kept per (gamma, L): those of realizations 0 .. maps-1.
     stress : whether the avalanche-stress sequence of every task is kept.
     method : the simulator's algorithm, "auto", "direct" or "fast" (``sim.simulate``). Not
@@ -44,15 +47,32 @@ class Spec:
     name: str
     output: str
     seed: int
-    rho: float
-    sigma0: float
-    distribution: str
+    disorder: sim.Disorder
     gammas: tuple
     Ls: tuple
     realizations: int
     maps: int
     stress: bool
     method: str = "auto"
+    realizations_by_L: tuple = ()
+
+    @property
+    def rho(self) -> float:
+        return self.disorder.rho
+
+    @property
+    def sigma0(self) -> float:
+        return self.disorder.sigma0
+
+    @property
+    def distribution(self) -> str:
+        return self.disorder.distribution
+
+    def realizations_at(self, L) -> int:
+        """The number of realizations of size L (for every gamma)."""
+        if self.realizations_by_L:
+            return self.realizations_by_L[self.Ls.index(L)]
+        return self.realizations
 
     @property
     def sha256(self) -> str:
@@ -63,8 +83,11 @@ class Spec:
 
         A campaign file refuses a spec whose meaning differs from its own.
         """
-        return {"seed": self.seed, "rho": self.rho, "sigma0": self.sigma0,
-                "distribution": self.distribution, "maps": self.maps, "stress": self.stress}
+        params = self.disorder.params()
+        dist = params.pop("distribution")
+        # Weibull keeps the order and keys of the files made before uniform thresholds existed.
+        return {"seed": self.seed, **params, "distribution": dist, "maps": self.maps,
+                "stress": self.stress}
 
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
@@ -165,6 +188,56 @@ class _Reader:
         return self.distinct(node, key, [self.number(n, key, integer=True, minimum=2,
                                                      maximum=MAX_L) for n in node.value])
 
+    def realizations(self, node, Ls):
+        """(count, per-L counts): one count for every L, or ``{L: count}`` naming every L of
+        ``grid.L`` (then the count is the largest and the per-L tuple follows ``Ls``)."""
+        key = "grid.realizations"
+        if not isinstance(node, yaml.MappingNode):
+            return self.number(node, key, integer=True, minimum=1, maximum=MAX_TASKS), ()
+        counts = {}
+        for knode, vnode in node.value:
+            L = self.number(knode, key, integer=True)
+            if L not in Ls:
+                self.fail(knode, f"{key}.{L}", f"L = {L} is not in grid.L {list(Ls)}")
+            if L in counts:
+                self.fail(knode, f"{key}.{L}", "given twice")
+            counts[L] = self.number(vnode, f"{key}.{L}", integer=True, minimum=1,
+                                    maximum=MAX_TASKS)
+        missing = [L for L in Ls if L not in counts]
+        if missing:
+            self.fail(node, key, f"no count for L = {', '.join(map(str, missing))} (give one "
+                                 "per size of grid.L, or one number for all)")
+        by_L = tuple(int(counts[L]) for L in Ls)
+        return max(by_L), by_L
+
+
+def _model(rd, node):
+    """The ``model:`` mapping as a sim.Disorder; each error names its key and line."""
+    keys = ("distribution",) + tuple(k for d in sim.DISTRIBUTIONS
+                                     for k in sim.disorder.PARAMETERS[d])
+    m = rd.mapping(node, "model", keys)
+    distribution = "weibull"
+    if "distribution" in m:
+        distribution = rd.scalar(m["distribution"], "model.distribution")
+        if distribution not in sim.DISTRIBUTIONS:
+            rd.fail(m["distribution"], "model.distribution",
+                    f"expected one of {', '.join(sim.DISTRIBUTIONS)}, got {distribution!r}")
+    own = sim.disorder.PARAMETERS[distribution]
+    params = {}
+    for key in keys[1:]:
+        if key not in m:
+            continue
+        if key not in own:
+            other = next(d for d in sim.DISTRIBUTIONS if key in sim.disorder.PARAMETERS[d])
+            rd.fail(m[key], f"model.{key}", f"is a parameter of distribution {other}, not of "
+                                            f"{distribution} (its parameters: {', '.join(own)})")
+        positive = key in ("rho", "sigma0")
+        params[key] = float(rd.number(m[key], f"model.{key}", minimum=0.0, strict=positive))
+    try:
+        return sim.Disorder(distribution, **params)
+    except sim.DisorderError as exc:
+        rd.fail(m.get(exc.key, node), f"model.{exc.key}", str(exc))
+
 
 def parse_spec(text: str, path: str = "<spec>") -> Spec:
     """Validate a spec's text; ``path`` names it in errors and anchors ``output``."""
@@ -195,23 +268,9 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         rd.fail(top["output"], "output", f"expected a .h5 or .hdf5 file name, got {output!r}")
     seed = rd.number(top["seed"], "seed", integer=True, minimum=0, maximum=2**63 - 1)
 
-    rho, sigma0, distribution = 2.0, 1.0, "weibull"
+    disorder = sim.Disorder()
     if "model" in top:
-        m = rd.mapping(top["model"], "model", ("rho", "sigma0", "distribution"))
-        if "rho" in m:
-            rho = float(rd.number(m["rho"], "model.rho", minimum=0.0, strict=True))
-        if "sigma0" in m:
-            sigma0 = float(rd.number(m["sigma0"], "model.sigma0", minimum=0.0, strict=True))
-        if "distribution" in m:
-            distribution = rd.scalar(m["distribution"], "model.distribution")
-            if distribution != "weibull":
-                rd.fail(m["distribution"], "model.distribution",
-                        f"only 'weibull' is supported, got {distribution!r}")
-        try:
-            sim.check_weibull(rho, sigma0)
-        except ValueError as exc:
-            key = "rho" if "rho =" in str(exc) or "sigma0" not in m else "sigma0"
-            rd.fail(m.get(key, top["model"]), f"model.{key}", str(exc))
+        disorder = _model(rd, top["model"])
 
     g = rd.mapping(top["grid"], "grid", ("gamma", "L", "realizations"),
                    ("gamma", "L", "realizations"))
@@ -222,21 +281,22 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
         rd.fail(g["gamma"], "grid.gamma",
                 f"{too_large[0]} is too large for L = {Ls[-1]}: r^-gamma would underflow "
                 f"double precision (at most {sim.max_gamma(Ls[-1]):.1f})")
-    realizations = rd.number(g["realizations"], "grid.realizations", integer=True, minimum=1,
-                             maximum=MAX_TASKS)
-    n_tasks = len(gammas) * len(Ls) * realizations
+    realizations, by_L = rd.realizations(g["realizations"], Ls)
+    n_tasks = len(gammas) * (sum(by_L) if by_L else len(Ls) * realizations)
     if n_tasks > MAX_TASKS:
         rd.fail(g["realizations"], "grid", f"{n_tasks} tasks is more than one campaign file "
                                            f"holds ({MAX_TASKS}); split the campaign")
+    fewest = min(by_L) if by_L else realizations
 
     maps, stress = 0, True
     if "record" in top:
         r = rd.mapping(top["record"], "record", ("maps", "stress"))
         if "maps" in r:
             maps = rd.number(r["maps"], "record.maps", integer=True, minimum=0)
-            if maps > realizations:
+            if maps > fewest:
                 rd.fail(r["maps"], "record.maps",
-                        f"asks for {maps} maps but there are only {realizations} realizations")
+                        f"asks for {maps} maps but there are only {fewest} realizations"
+                        + (" at some L" if by_L else ""))
         if "stress" in r:
             stress = rd.scalar(r["stress"], "record.stress")
             if not isinstance(stress, bool):
@@ -253,9 +313,9 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
     folder = os.path.dirname(os.path.abspath(path)) if anchored else os.getcwd()
     return Spec(path=os.path.abspath(path) if anchored else path, text=text,
                 name=name, output=os.path.normpath(os.path.join(folder, output)),
-                seed=seed, rho=rho, sigma0=sigma0, distribution=distribution,
+                seed=seed, disorder=disorder,
                 gammas=gammas, Ls=Ls, realizations=realizations, maps=maps, stress=stress,
-                method=method)
+                method=method, realizations_by_L=by_L)
 
 
 def load_spec(path: str) -> Spec:

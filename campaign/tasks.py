@@ -137,23 +137,25 @@ def cost_model_text(method="auto") -> str:
 
 def spec_tasks(spec) -> list[Task]:
     """Every task of a spec, in the canonical order (L, gamma, realization)."""
-    return [Task(L, g, r) for L in spec.Ls for g in spec.gammas for r in range(spec.realizations)]
+    return [Task(L, g, r) for L in spec.Ls for g in spec.gammas
+            for r in range(spec.realizations_at(L))]
 
 
 def n_tasks(spec) -> int:
-    return len(spec.Ls) * len(spec.gammas) * spec.realizations
+    return len(spec.gammas) * sum(spec.realizations_at(L) for L in spec.Ls)
 
 
 def spec_grid(spec):
     """Every task of a spec as arrays, in the canonical order (L, gamma, realization): a dict
     of ``id`` (S48, :func:`task_id`), ``L``, ``gamma``, ``realization``. Built at once, so a
     spec of a million tasks plans in seconds."""
-    R = spec.realizations
     nG = len(spec.gammas)
-    r = np.tile(np.arange(R, dtype=np.int64), len(spec.Ls) * nG)
-    L = np.repeat(np.asarray(spec.Ls, dtype=np.int64), nG * R)
-    gamma = np.tile(np.repeat(np.asarray(spec.gammas, dtype=np.float64), R), len(spec.Ls))
-    suffixes = [str(k) for k in range(R)]
-    ids = [prefix + k for Lv in spec.Ls for g in spec.gammas
-           for prefix in (f"L{int(Lv)}-g{float(g)!r}-r",) for k in suffixes]
+    counts = [spec.realizations_at(Lv) for Lv in spec.Ls]
+    r = np.concatenate([np.tile(np.arange(R, dtype=np.int64), nG) for R in counts])
+    L = np.repeat(np.asarray(spec.Ls, dtype=np.int64), [nG * R for R in counts])
+    gamma = np.concatenate([np.repeat(np.asarray(spec.gammas, dtype=np.float64), R)
+                            for R in counts])
+    suffixes = [str(k) for k in range(max(counts))]
+    ids = [prefix + k for Lv, R in zip(spec.Ls, counts) for g in spec.gammas
+           for prefix in (f"L{int(Lv)}-g{float(g)!r}-r",) for k in suffixes[:R]]
     return {"id": np.array(ids, dtype="S48"), "L": L, "gamma": gamma, "realization": r}

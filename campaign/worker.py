@@ -35,8 +35,10 @@ def simulate_task(row, spec):
     """The Realization of one task row (``FBMSWEEP_INJECT`` may make it raise, crash, hang or
     sleep first: :mod:`campaign.inject`)."""
     inject(row["id"].decode())
-    return sim.simulate(int(row["L"]), float(row["gamma"]), rho=spec.rho, sigma0=spec.sigma0,
-                        seed=int(row["seed"]), method=spec.method)
+    d = spec.disorder
+    return sim.simulate(int(row["L"]), float(row["gamma"]), seed=int(row["seed"]),
+                        method=spec.method, distribution=d.distribution, rho=d.rho,
+                        sigma0=d.sigma0, low=d.low, high=d.high)
 
 
 def run_task(row, spec, layout, rank):

@@ -8,12 +8,18 @@ import sys
 def _parser():
     p = argparse.ArgumentParser(
         prog="fbm-sim",
-        description="Load one L x L variable-range fiber bundle (K(r) = r^-gamma, Weibull "
-                    "thresholds) quasi-statically to global failure and summarise it.")
+        description="Load one L x L variable-range fiber bundle (K(r) = r^-gamma, Weibull or "
+                    "uniform thresholds) quasi-statically to global failure and summarise it.")
     p.add_argument("--L", type=int, required=True, help="linear size (N = L*L fibers)")
     p.add_argument("--gamma", type=float, required=True, help="load-transfer exponent >= 0")
-    p.add_argument("--rho", type=float, default=2.0, help="Weibull shape (default 2)")
-    p.add_argument("--sigma0", type=float, default=1.0, help="Weibull scale (default 1)")
+    p.add_argument("--distribution", choices=("weibull", "uniform"), default="weibull",
+                   help="threshold distribution (default weibull)")
+    p.add_argument("--rho", type=float, default=None, help="Weibull shape (default 2)")
+    p.add_argument("--sigma0", type=float, default=None, help="Weibull scale (default 1)")
+    p.add_argument("--low", type=float, default=None,
+                   help="uniform thresholds: lower end (default 0)")
+    p.add_argument("--high", type=float, default=None,
+                   help="uniform thresholds: upper end, excluded (default 1)")
     p.add_argument("--seed", type=int, default=None,
                    help="threshold seed; the same seed gives the same realization bit for bit")
     p.add_argument("--method", choices=("auto", "direct", "fast"), default="auto",
@@ -41,7 +47,7 @@ def _as_text(real):
     seed = "none (fresh entropy)" if s["seed"] is None else s["seed"]
     return "\n".join([
         f"fiber bundle L = {s['L']} (N = {s['N']}), gamma = {s['gamma']:g}, "
-        f"Weibull rho = {s['rho']:g}, sigma0 = {s['sigma0']:g}, seed = {seed}",
+        f"{real.disorder.describe()}, seed = {seed}",
         f"  sigma_c                {s['sigma_c']:.10g}",
         f"  broken fraction        {s['broken_fraction']:.6f}   (just before failure)",
         f"  avalanches             {s['n_avalanches']}   (largest {s['largest_avalanche']}; "
@@ -55,11 +61,19 @@ def _as_text(real):
 
 def main(argv=None):
     """Entry point of ``fbm-sim`` and ``python -m sim``; returns the exit code."""
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    own = {"weibull": ("rho", "sigma0"), "uniform": ("low", "high")}[args.distribution]
+    for key in ("rho", "sigma0", "low", "high"):
+        if getattr(args, key) is not None and key not in own:
+            parser.error(f"--{key} is a parameter of the "
+                         f"{'uniform' if key in ('low', 'high') else 'weibull'} distribution, "
+                         f"not of --distribution {args.distribution}")
+    params = {key: getattr(args, key) for key in own if getattr(args, key) is not None}
     from . import simulate  # after parsing, so --help does not import numba
     try:
-        real = simulate(args.L, args.gamma, rho=args.rho, sigma0=args.sigma0, seed=args.seed,
-                        method=args.method)
+        real = simulate(args.L, args.gamma, seed=args.seed, method=args.method,
+                        distribution=args.distribution, **params)
     except ValueError as exc:
         print(f"fbm-sim: error: {exc}", file=sys.stderr)
         return 2

@@ -9,6 +9,7 @@ from functools import lru_cache
 import numpy as np
 
 from .clusters import label_clusters
+from .disorder import THRESHOLD_MAX, Disorder, DisorderError
 from . import fast
 from .kernels import kernel_table, run_direct
 
@@ -18,25 +19,18 @@ _K_MIN = 1e-290
 
 #: Largest L: the kernel table of L = 16385 alone is 4 GiB.
 MAX_L = 16_385
-#: Thresholds (and Weibull scales) must lie in [0, THRESHOLD_MAX]: loads are sums of up to
-#: N thresholds scaled by kernel ratios, and must stay far from double precision's overflow.
-THRESHOLD_MAX = 1e100
-#: Smallest Weibull scale: below it thresholds approach subnormal numbers and lose precision.
-SIGMA0_MIN = 1e-100
-# The largest -log(1 - u) the inverse transform can meet: u <= 1 - 2**-53.
-_X_MAX = 53 * math.log(2.0)
-
-
 @dataclass(frozen=True, eq=False)
 class Realization:
     """One realization of the variable-range fiber bundle, driven to global failure.
 
-    Sites are numbered ``i = y*L + x``; maps are indexed ``[y, x]``. Stresses are in units of
-    sigma0 times the external load per fiber, sigma = F/N.
+    Sites are numbered ``i = y*L + x``; maps are indexed ``[y, x]``. Stresses are the external
+    load per fiber, sigma = F/N, in the units of the thresholds (sigma0 = 1 and high = 1 by
+    default).
 
     Attributes
     ----------
-    L, gamma, rho, sigma0 : the parameters; N = L*L fibers.
+    L, gamma, rho, sigma0 : the parameters; N = L*L fibers (rho and sigma0 mean something
+        for Weibull thresholds only).
     seed : the seed the thresholds were drawn with (None for explicit thresholds).
     sigma_c : float
         Ultimate strength: F/N at the start of the catastrophic avalanche.
@@ -57,6 +51,8 @@ class Realization:
         Seconds spent in :func:`simulate` (thresholds, kernel table and clusters included).
     method : str
         The algorithm that produced it: "direct" or "fast" (see :func:`simulate`).
+    distribution, low, high : the threshold distribution, "weibull" or "uniform" on
+        [low, high) (low and high mean something for uniform thresholds only).
     """
 
     L: int
@@ -76,6 +72,14 @@ class Realization:
     m2: int
     wall_time: float = field(default=0.0)
     method: str = "direct"
+    distribution: str = "weibull"
+    low: float = 0.0
+    high: float = 1.0
+
+    @property
+    def disorder(self) -> Disorder:
+        """The threshold distribution the thresholds were drawn from (:class:`Disorder`)."""
+        return Disorder(self.distribution, self.rho, self.sigma0, self.low, self.high)
 
     @property
     def N(self) -> int:
@@ -96,8 +100,8 @@ class Realization:
         """The scalars of this realization as a plain dict (JSON-ready)."""
         sizes = self.avalanche_sizes
         return {
-            "L": self.L, "N": self.N, "gamma": self.gamma, "rho": self.rho,
-            "sigma0": self.sigma0, "seed": self.seed, "sigma_c": self.sigma_c,
+            "L": self.L, "N": self.N, "gamma": self.gamma, **self.disorder.params(),
+            "seed": self.seed, "sigma_c": self.sigma_c,
             "broken_fraction": self.broken_fraction, "n_avalanches": self.n_avalanches,
             "largest_avalanche": int(sizes.max()) if len(sizes) else 0,
             "final_avalanche_size": self.final_avalanche_size,
@@ -119,32 +123,15 @@ def _check_L(L):
     return int(L)
 
 
-def _check_positive(name, value):
-    v = float(value)
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return v
-
-
 def check_weibull(rho, sigma0):
     """(rho, sigma0) as floats, or ValueError when the thresholds they give could overflow.
 
     The largest threshold the inverse transform can draw is sigma0 * (53 ln 2)^(1/rho)
-    (u = 1 - 2^-53); it must not exceed THRESHOLD_MAX, and sigma0 must be at least SIGMA0_MIN.
+    (u = 1 - 2^-53); it must not exceed THRESHOLD_MAX, and sigma0 must be at least SIGMA0_MIN
+    (:class:`sim.disorder.Disorder`).
     """
-    rho = _check_positive("rho", rho)
-    sigma0 = _check_positive("sigma0", sigma0)
-    if sigma0 < SIGMA0_MIN or sigma0 > THRESHOLD_MAX:
-        raise ValueError(f"sigma0 must be between {SIGMA0_MIN:g} and {THRESHOLD_MAX:g} "
-                         f"(thresholds scale with it), got {sigma0!r}")
-    log10_max = math.log10(sigma0) + math.log10(_X_MAX) / rho
-    if log10_max > math.log10(THRESHOLD_MAX):
-        rho_min = math.log10(_X_MAX) / (math.log10(THRESHOLD_MAX) - math.log10(sigma0))
-        raise ValueError(
-            f"rho = {rho!r} with sigma0 = {sigma0!r} gives thresholds up to about "
-            f"1e{log10_max:.0f}, more than the {THRESHOLD_MAX:g} the load arithmetic can "
-            f"carry; use rho >= {rho_min:.3g}")
-    return rho, sigma0
+    d = Disorder("weibull", rho, sigma0)
+    return d.rho, d.sigma0
 
 
 def weibull_thresholds(L, rho, seed, sigma0=1.0):
@@ -155,10 +142,13 @@ def weibull_thresholds(L, rho, seed, sigma0=1.0):
     same thresholds bit for bit. Returns float64[N] in site order ``i = y*L + x``.
     Parameters whose thresholds could overflow raise ValueError (:func:`check_weibull`).
     """
-    L = _check_L(L)
-    rho, sigma0 = check_weibull(rho, sigma0)
-    u = np.random.default_rng(seed).random(L * L)
-    return sigma0 * (-np.log1p(-u)) ** (1.0 / rho)
+    return Disorder("weibull", rho, sigma0).thresholds(_check_L(L), seed)
+
+
+def draw_thresholds(L, seed, disorder=Disorder()):
+    """The N = L*L thresholds of realization ``seed`` drawn from ``disorder`` (SPEC: the same
+    uniform numbers u for every distribution, so realizations are coupled across them)."""
+    return disorder.thresholds(_check_L(L), seed)
 
 
 @lru_cache(maxsize=16)
@@ -227,7 +217,7 @@ def resolve_method(L, gamma, method="auto"):
 
 
 def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check=False,
-             method="auto"):
+             method="auto", distribution="weibull", low=0.0, high=1.0):
     """Load one bundle quasi-statically to global failure (SPEC, exactly).
 
     Parameters
@@ -239,7 +229,8 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
     rho, sigma0 : float > 0
         Weibull shape and scale of the thresholds (used when ``thresholds`` is None).
     seed : int, numpy.random.SeedSequence or None
-        Seed of :func:`weibull_thresholds`; the same seed gives the same realization.
+        Seed of the threshold draw (:func:`draw_thresholds`); the same seed gives the same
+        realization, and the same uniform numbers for every distribution.
     thresholds : array of N floats, optional
         Explicit thresholds sigma_th,i >= 0 in site order ``i = y*L + x``; overrides the draw.
     check : bool
@@ -253,6 +244,9 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
         realization up to the order of floating-point additions (an avalanche could differ
         only where two margins agree to ~1e-15). "auto" (see :func:`resolve_method`) picks
         the faster; the result says which ran.
+    distribution : "weibull" or "uniform"
+        The threshold distribution (SPEC): Weibull (rho, sigma0), or uniform on [low, high)
+        with 0 <= low < high. Parameters that could overflow raise ValueError.
 
     Returns
     -------
@@ -261,10 +255,10 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
     t0 = time.perf_counter()
     L = _check_L(L)
     gamma = _check_gamma(L, gamma)
-    rho, sigma0 = check_weibull(rho, sigma0)
+    disorder = Disorder(distribution, rho, sigma0, low, high)
     if thresholds is None:
         # Checked like explicit ones: no threshold set reaches a kernel unchecked.
-        th = _check_thresholds(L, weibull_thresholds(L, rho, seed, sigma0))
+        th = _check_thresholds(L, disorder.thresholds(L, seed))
     elif seed is not None:
         raise ValueError("give either seed or thresholds, not both")
     else:
@@ -292,10 +286,11 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
     _, csizes = label_clusters(broken)
     csizes = np.sort(csizes)[::-1].copy()
     return Realization(
-        L=L, gamma=gamma, rho=rho, sigma0=sigma0, seed=seed,
+        L=L, gamma=gamma, rho=disorder.rho, sigma0=disorder.sigma0, seed=seed,
         sigma_c=float(stress[-1]),
         avalanche_sizes=sizes[:-1], avalanche_lifetimes=lifetimes[:-1],
         avalanche_stress=stress[:-1], final_avalanche_size=int(sizes[-1]),
         broken=broken, cluster_sizes=csizes,
         m0=len(csizes), m1=int(csizes.sum()), m2=int((csizes * csizes).sum()),
-        wall_time=time.perf_counter() - t0, method=method)
+        wall_time=time.perf_counter() - t0, method=method,
+        distribution=disorder.distribution, low=disorder.low, high=disorder.high)

@@ -38,14 +38,14 @@ def run_campaign_cli(*args, ranks=None, timeout=300, check=None):
 
 
 def write_spec(folder, name="t", *, gamma="[0.0, 2.2, 9.0]", L="[9, 17]", realizations=3,
-               seed=2002, maps=1, extra=""):
+               seed=2002, maps=1, extra="", model="{rho: 2.0, sigma0: 1.0, distribution: weibull}"):
     path = os.path.join(folder, f"{name}.yaml")
     with open(path, "w") as fh:
         fh.write(textwrap.dedent(f"""\
             name: {name}
             output: {name}.h5
             seed: {seed}
-            model: {{rho: 2.0, sigma0: 1.0, distribution: weibull}}
+            model: {model}
             grid:
               gamma: {gamma}
               L: {L}

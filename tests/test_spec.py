@@ -74,7 +74,7 @@ def test_seeds_common_across_gamma_and_distinct():
      "grid.gamma.step: gives"),
     (("  realizations: 8", "  realizations: 9000000"), 8, "grid: 90000000 tasks is more"),
     (("rho: 2.0", "rho: 0"), 4, "model.rho: must be > 0"),
-    (("distribution: weibull", "distribution: gauss"), 4, "only 'weibull'"),
+    (("distribution: weibull", "distribution: gauss"), 4, "expected one of weibull, uniform"),
     (("[0.0, 1.0, 2.2, 3.0, 9.0]", "[0.0, -1.0]"), 6, "grid.gamma: must be >= 0"),
     (("[0.0, 1.0, 2.2, 3.0, 9.0]", "[1.0, 1.0]"), 6, "grid.gamma: repeated"),
     (("[0.0, 1.0, 2.2, 3.0, 9.0]", "[1.0, 400.0]"), 6, "grid.gamma: 400.0 is too large"),
