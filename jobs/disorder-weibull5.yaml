@@ -3,10 +3,11 @@
 # Realization r of size L draws the same uniform numbers in all three (and in the paper's
 # rho = 2), so the distributions are compared on coupled samples. gamma from 0 to 9 (coarse)
 # and every 0.1 around this distribution's peak (placed by a pilot at L = 65), L = 65 ... 513.
-# About 5 minutes on two cores each; the three together with fbm-analysis:
+# Measured here (2 cores, 2 workers): 15, 6 and 11 minutes for rho = 1, rho = 5 and uniform;
+# add realizations (the campaign extends) for smaller errors. The three with fbm-analysis:
 #
 #   for d in weibull1 weibull5 uniform; do mpiexec -n 3 fbm-campaign run jobs/disorder-$d.yaml; done
-#   fbm-analysis crossover jobs/disorder-*.h5 jobs/crossover.h5 --out jobs/crossover-figures
+#   fbm-analysis crossover jobs/crossover.h5 jobs/disorder-*.h5 --out jobs/crossover-figures
 name: disorder-weibull5
 output: disorder-weibull5.h5
 seed: 2026
