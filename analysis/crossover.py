@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .fits import DEFAULT_BOOTSTRAP, _moment_grid, _weighted_line
+from .fits import DEFAULT_BOOTSTRAP, _moment_grid, _weighted_line, peak_shape
 
 #: The gamma*(L) fit gives up on nu when its bootstrap error is larger than this fraction.
 NU_UNPINNED = 0.5
@@ -27,27 +27,6 @@ NU_UNPINNED = 0.5
 FIXED_INV_NU = (0.5, 1.0, 2.0)
 #: Poisson chi-square of the burst distribution: bins with at least this many expected events.
 MIN_EXPECTED = 5.0
-
-
-def _shape(gammas, ratio, half_width=2):
-    """(vertex, height, half width) of the parabola through the grid maximum of ``ratio`` and
-    ``half_width`` points each side: the vertex as :func:`analysis.fits._peak` finds it (the
-    grid maximum where the parabola fails), the height at the vertex, and the half width at
-    half height of the parabola, sqrt(h / (2|a|)) (NaN where the parabola fails)."""
-    k = int(np.nanargmax(ratio))
-    lo, hi = max(0, k - half_width), min(len(gammas), k + half_width + 1)
-    g, r = gammas[lo:hi], ratio[lo:hi]
-    fallback = (float(gammas[k]), float(ratio[k]), math.nan)
-    if len(g) < 3 or k in (0, len(gammas) - 1):
-        return fallback
-    a, b, c = np.polyfit(g, r, 2)
-    if a >= 0:
-        return fallback
-    vertex = -b / (2 * a)
-    if not g[0] <= vertex <= g[-1]:
-        return fallback
-    height = c - b * b / (4 * a)
-    return float(vertex), float(height), float(math.sqrt(height / (-2 * a)))
 
 
 @dataclass
@@ -75,13 +54,13 @@ def peak_shapes(df, *, n_boot=DEFAULT_BOOTSTRAP, seed=0, half_width=2):
         if len(gammas) < 3:
             continue
         with np.errstate(invalid="ignore"):
-            best = _shape(gammas, np.nanmean(M2, 1) / np.nanmean(M1, 1), half_width)
+            best = peak_shape(gammas, np.nanmean(M2, 1) / np.nanmean(M1, 1), half_width)
         n = M1.shape[1]
         boot = np.empty((n_boot, 3))
         for i in range(n_boot):
             pick = rng.integers(0, n, n)
             with np.errstate(invalid="ignore"):
-                boot[i] = _shape(gammas, np.nanmean(M2[:, pick], 1)
+                boot[i] = peak_shape(gammas, np.nanmean(M2[:, pick], 1)
                                  / np.nanmean(M1[:, pick], 1), half_width)
         with np.errstate(invalid="ignore"):
             err = np.nanstd(boot, axis=0, ddof=1)

@@ -197,16 +197,28 @@ def _peak(gammas, ratio, half_width=2):
     Falls back to the grid maximum when the parabola opens upwards or its vertex leaves the
     fitted points.
     """
+    return peak_shape(gammas, ratio, half_width)[0]
+
+
+def peak_shape(gammas, ratio, half_width=2):
+    """(vertex, height, half width) of the parabola through the grid maximum of ``ratio`` and
+    ``half_width`` points each side: the vertex (the grid maximum where the parabola opens
+    upwards or its vertex leaves the fitted points), the height at the vertex, and the half
+    width at half height of the parabola, sqrt(h / (2|a|)) (NaN where the parabola fails)."""
     k = int(np.nanargmax(ratio))
     lo, hi = max(0, k - half_width), min(len(gammas), k + half_width + 1)
     g, r = gammas[lo:hi], ratio[lo:hi]
+    fallback = (float(gammas[k]), float(ratio[k]), math.nan)
     if len(g) < 3 or k in (0, len(gammas) - 1):
-        return float(gammas[k])
-    a, b, _ = np.polyfit(g, r, 2)
+        return fallback
+    a, b, c = np.polyfit(g, r, 2)
     if a >= 0:
-        return float(gammas[k])
+        return fallback
     vertex = -b / (2 * a)
-    return float(vertex) if g[0] <= vertex <= g[-1] else float(gammas[k])
+    if not g[0] <= vertex <= g[-1]:
+        return fallback
+    height = c - b * b / (4 * a)
+    return float(vertex), float(height), float(math.sqrt(height / (-2 * a)))
 
 
 def _moment_grid(df_L, exclude_largest):
