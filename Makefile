@@ -3,7 +3,7 @@
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup demo repro test bench mutants clean
+.PHONY: setup demo repro crossover test bench mutants clean
 
 setup:
 	@bash scripts/setup.sh
@@ -22,6 +22,18 @@ repro: setup
 	$(VENV)/bin/fbm-analysis crossover jobs/repro.h5 | tee jobs/repro-figures/crossover.txt
 	$(VENV)/bin/fbm-analysis reproduce jobs/repro.h5 | tee jobs/repro-figures/reproduction.md
 	@echo "figures of the reproduction: jobs/repro-figures/"
+
+# Beyond the paper (docs/CROSSOVER.md): four campaigns, about 2 h on two cores; resumable.
+CROSSOVER := crossover disorder-weibull1 disorder-weibull5 disorder-uniform
+crossover: setup
+	for c in $(CROSSOVER); do \
+	    mpiexec.mpich -n 3 $(VENV)/bin/fbm-campaign run jobs/$$c.yaml || exit 1; \
+	    $(VENV)/bin/fbm-campaign verify jobs/$$c.h5 || exit 1; \
+	done
+	mkdir -p jobs/crossover-figures
+	$(VENV)/bin/fbm-analysis crossover $(CROSSOVER:%=jobs/%.h5) --peak-window 0.2 \
+	    --out jobs/crossover-figures | tee jobs/crossover-figures/crossover.txt
+	@echo "the crossover study: jobs/crossover-figures/"
 
 test: setup
 	$(PY) -m pytest

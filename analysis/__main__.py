@@ -3,8 +3,26 @@
 Thin functions over the library; every error is one line and a non-zero exit code.
 """
 import argparse
+import math
 import os
 import sys
+
+
+def _peak_window(text):
+    """--peak-window: a positive, finite width in gamma."""
+    try:
+        w = float(text)
+    except ValueError:
+        w = math.nan
+    if not 0 < w < math.inf:
+        raise argparse.ArgumentTypeError(f"needs a positive number (a width in gamma), not "
+                                         f"{text!r}")
+    return w
+
+
+def _parabola(window):
+    """How the report names the parabola's points."""
+    return "5 points" if window is None else f"the points within {window:g} of the maximum"
 
 
 def _parser():
@@ -27,6 +45,11 @@ def _parser():
     s.add_argument("file", nargs="+")
     s.add_argument("--out", metavar="DIR", help="also write the crossover figures with CSVs")
     s.add_argument("--format", choices=("png", "pdf"), default="png")
+    s.add_argument("--peak-window", type=_peak_window, default=None, metavar="W",
+                   help="fit the parabola through the m2/m1 maximum to the grid points within "
+                        "W of it in gamma (default: two points each side, which on the "
+                        "reproduction's grid of step 0.1 is W = 0.2). docs/CROSSOVER.md uses "
+                        "0.2; keep W inside the peak's half width")
     s = sub.add_parser("reproduce", help="Markdown table: the paper's numbers against ours")
     s.add_argument("file")
     s = sub.add_parser("figures", help="Figs. 1-6, 8 and the FSS collapses, with CSVs")
@@ -53,16 +76,19 @@ def main_summary(args):
     return 0
 
 
-def crossover_report(path, n_boot=1000):
-    """The text of `fbm-analysis crossover`: gamma*, alpha(gamma), tau around gamma*."""
+def crossover_report(path, n_boot=1000, window=None):
+    """The text of `fbm-analysis crossover`: gamma*, alpha(gamma), tau around gamma*; gamma* from
+    the parabola through the maximum and two grid points each side, or those within
+    ``window`` of it."""
     from .fits import fit_powerlaw, fit_sigma_lnN, peak_position
     from .load import campaign_disorder, load_histograms, load_realizations
     from .stats import summary
     df = load_realizations(path)
     disorder = campaign_disorder(path)
     lines = []
-    peaks = peak_position(df, n_boot=n_boot)
-    lines.append("position gamma* of the maximum of <m2>/<m1> (bootstrap over realizations):")
+    peaks = peak_position(df, n_boot=n_boot, window=window)
+    lines.append(f"position gamma* of the maximum of <m2>/<m1> (parabola through "
+                 f"{_parabola(window)}; bootstrap over realizations):")
     for p in peaks:
         name = f"L = {p.L}" if p.L != "pooled" else "pooled"
         lines.append(f"  {name:>10}: gamma* = {p.gamma_star:.3f} +- {p.err:.3f}   "
@@ -103,7 +129,7 @@ def crossover_report(path, n_boot=1000):
     return "\n".join(lines)
 
 
-def beyond_report(path, n_boot=1000):
+def beyond_report(path, n_boot=1000, window=None):
     """The part of `fbm-analysis crossover` beyond the paper: the peak's shape against L, the
     limit gamma*_inf, sigma_c near gamma* in scaling form, and the GLS bursts."""
     from .crossover import fit_gamma_inf, gls_bursts, peak_shapes, power_of_L, sigma_collapse
@@ -112,11 +138,11 @@ def beyond_report(path, n_boot=1000):
     df = load_realizations(path)
     disorder = campaign_disorder(path)
     lines = [f"beyond the paper ({disorder.describe()}):"]
-    shapes = peak_shapes(df, n_boot=n_boot)
+    shapes = peak_shapes(df, n_boot=n_boot, window=window)
     if not shapes:
         return "\n".join(lines + ["  the peak needs three gamma values or more at some L"])
     lines.append("  peak of <m2>/<m1> per L (bootstrap over realizations; half width at half "
-                 "height of the parabola through the top five points):")
+                 f"height of the parabola through {_parabola(window)}):")
     lines.append(f"  {'L':>6} {'n':>5}  {'gamma*':>16}  {'height':>18}  {'half width':>16}")
     for sh in shapes:
         lines.append(f"  {sh.L:>6} {sh.n:>5}  {sh.gamma_star:7.3f} +- {sh.gamma_star_err:5.3f}"
@@ -165,7 +191,7 @@ def beyond_report(path, n_boot=1000):
     return "\n".join(lines)
 
 
-def disorder_table(paths, n_boot=1000):
+def disorder_table(paths, n_boot=1000, window=None):
     """gamma* per threshold distribution: one line per campaign file."""
     from .crossover import fit_gamma_inf, peak_shapes
     from .fits import peak_position
@@ -176,8 +202,8 @@ def disorder_table(paths, n_boot=1000):
     for path in paths:
         df = load_realizations(path)
         d = campaign_disorder(path)
-        peaks = peak_position(df, n_boot=n_boot)
-        shapes = peak_shapes(df, n_boot=n_boot)
+        peaks = peak_position(df, n_boot=n_boot, window=window)
+        shapes = peak_shapes(df, n_boot=n_boot, window=window)
         inf = "-"
         try:
             b, db, _ = fit_gamma_inf(shapes).fixed[1.0]
@@ -191,18 +217,20 @@ def disorder_table(paths, n_boot=1000):
 
 
 def main_crossover(args):
+    w = args.peak_window
     for k, path in enumerate(args.file):
         if len(args.file) > 1:
             print(("\n" if k else "") + f"== {path}")
-        print(crossover_report(path, args.bootstrap))
-        print(beyond_report(path, args.bootstrap))
+        print(crossover_report(path, args.bootstrap, w))
+        print(beyond_report(path, args.bootstrap, w))
     if len(args.file) > 1:
         print()
-        print(disorder_table(args.file, args.bootstrap))
+        print(disorder_table(args.file, args.bootstrap, w))
     if args.out:
         from .figures import crossover_figures
         os.makedirs(args.out, exist_ok=True)
-        for stem in crossover_figures(args.file, args.out, args.format, args.bootstrap):
+        for stem in crossover_figures(args.file, args.out, args.format, args.bootstrap,
+                                      w):
             print(f"written {stem}.{args.format} and {stem}.csv")
     return 0
 

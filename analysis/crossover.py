@@ -42,8 +42,9 @@ class PeakShape:
     boot_gamma: np.ndarray       # bootstrap replicates of gamma*
 
 
-def peak_shapes(df, *, n_boot=DEFAULT_BOOTSTRAP, seed=0, half_width=2):
-    """Per L (three gamma values or more), the peak of <m2>/<m1>: a list of PeakShape.
+def peak_shapes(df, *, n_boot=DEFAULT_BOOTSTRAP, seed=0, half_width=2, window=None):
+    """Per L (three gamma values or more), the peak of <m2>/<m1>: a list of PeakShape. The
+    parabola's points: ``half_width`` each side of the maximum, or those within ``window``.
 
     Draws the bootstrap replicates in the same order as ``peak_position`` does, so that the two
     agree on gamma* and its error."""
@@ -54,14 +55,15 @@ def peak_shapes(df, *, n_boot=DEFAULT_BOOTSTRAP, seed=0, half_width=2):
         if len(gammas) < 3:
             continue
         with np.errstate(invalid="ignore"):
-            best = peak_shape(gammas, np.nanmean(M2, 1) / np.nanmean(M1, 1), half_width)
+            best = peak_shape(gammas, np.nanmean(M2, 1) / np.nanmean(M1, 1), half_width,
+                              window)
         n = M1.shape[1]
         boot = np.empty((n_boot, 3))
         for i in range(n_boot):
             pick = rng.integers(0, n, n)
             with np.errstate(invalid="ignore"):
                 boot[i] = peak_shape(gammas, np.nanmean(M2[:, pick], 1)
-                                 / np.nanmean(M1[:, pick], 1), half_width)
+                                 / np.nanmean(M1[:, pick], 1), half_width, window)
         with np.errstate(invalid="ignore"):
             err = np.nanstd(boot, axis=0, ddof=1)
         out.append(PeakShape(int(L), n, best[0], float(err[0]), best[1], float(err[1]),

@@ -382,17 +382,18 @@ FIGURES = {
 
 # --- beyond the paper: fbm-analysis crossover --out (docs/CROSSOVER.md) -----------------------
 
-def crossover_figures(paths, out, fmt="png", n_boot=1000):
+def crossover_figures(paths, out, fmt="png", n_boot=1000, window=None):
     """The crossover figures of one or more campaign files (one per threshold distribution):
     gamma*(L) with its L -> infinity fits, the peak's height and width against L, sigma_c near
     gamma* in scaling form, and the GLS bursts against Hemmer and Hansen. Returns the stems
-    written (each with a CSV)."""
+    written (each with a CSV). gamma* is the vertex of the parabola through the maximum and two
+    grid points each side, or those within ``window`` of it."""
     from .crossover import fit_gamma_inf, gls_bursts, peak_shapes, sigma_collapse
 
     runs = []
     for path in paths:
         df = load_realizations(path)
-        shapes = peak_shapes(df, n_boot=n_boot)
+        shapes = peak_shapes(df, n_boot=n_boot, window=window)
         if shapes:
             runs.append((path, df, campaign_disorder(path), shapes))
     if not runs:

@@ -191,22 +191,29 @@ class PeakFit:
     n_boot: int
 
 
-def _peak(gammas, ratio, half_width=2):
-    """Vertex of a parabola through the grid maximum and up to ``half_width`` points each side.
+def _peak(gammas, ratio, half_width=2, window=None):
+    """Vertex of a parabola through the grid maximum and up to ``half_width`` points each side
+    (or the points within ``window`` of it in gamma, where given).
 
     Falls back to the grid maximum when the parabola opens upwards or its vertex leaves the
     fitted points.
     """
-    return peak_shape(gammas, ratio, half_width)[0]
+    return peak_shape(gammas, ratio, half_width, window)[0]
 
 
-def peak_shape(gammas, ratio, half_width=2):
+def peak_shape(gammas, ratio, half_width=2, window=None):
     """(vertex, height, half width) of the parabola through the grid maximum of ``ratio`` and
-    ``half_width`` points each side: the vertex (the grid maximum where the parabola opens
+    ``half_width`` points each side, or, where ``window`` is given, the grid points within
+    ``window`` of the maximum in gamma: the vertex (the grid maximum where the parabola opens
     upwards or its vertex leaves the fitted points), the height at the vertex, and the half
     width at half height of the parabola, sqrt(h / (2|a|)) (NaN where the parabola fails)."""
     k = int(np.nanargmax(ratio))
-    lo, hi = max(0, k - half_width), min(len(gammas), k + half_width + 1)
+    if window is None:
+        lo, hi = max(0, k - half_width), min(len(gammas), k + half_width + 1)
+    else:                           # gammas are sorted: the points near gamma_k are a slice
+        tol = window * (1 + 1e-9)
+        lo = int(np.searchsorted(gammas, gammas[k] - tol, "left"))
+        hi = int(np.searchsorted(gammas, gammas[k] + tol, "right"))
     g, r = gammas[lo:hi], ratio[lo:hi]
     fallback = (float(gammas[k]), float(ratio[k]), math.nan)
     if len(g) < 3 or k in (0, len(gammas) - 1):
@@ -236,10 +243,11 @@ def _moment_grid(df_L, exclude_largest):
 
 
 def peak_position(df, *, exclude_largest=False, n_boot=DEFAULT_BOOTSTRAP, seed=0,
-                  half_width=2):
+                  half_width=2, window=None):
     """gamma* of the maximum of <m2>/<m1> per L, and pooled over L.
 
-    Per L, a parabola through the largest grid point and its neighbours; the bootstrap resamples
+    Per L, a parabola through the largest grid point and its neighbours (``half_width`` each
+    side, or those within ``window`` in gamma: see :func:`peak_shape`); the bootstrap resamples
     realizations, the same ones for every gamma (the thresholds are common across gamma), and
     gives a standard deviation and a 95 % interval. Pooled: the inverse-variance mean of the
     per-L values, bootstrapped with them. Returns a list of PeakFit, the pooled one last.
@@ -251,14 +259,14 @@ def peak_position(df, *, exclude_largest=False, n_boot=DEFAULT_BOOTSTRAP, seed=0
         if len(gammas) < 3:
             continue
         with np.errstate(invalid="ignore"):
-            best = _peak(gammas, np.nanmean(M2, 1) / np.nanmean(M1, 1), half_width)
+            best = _peak(gammas, np.nanmean(M2, 1) / np.nanmean(M1, 1), half_width, window)
         n = M1.shape[1]
         b = np.empty(n_boot)
         for i in range(n_boot):
             pick = rng.integers(0, n, n)
             with np.errstate(invalid="ignore"):
                 b[i] = _peak(gammas, np.nanmean(M2[:, pick], 1) / np.nanmean(M1[:, pick], 1),
-                             half_width)
+                             half_width, window)
         fits.append(PeakFit(int(L), best, float(np.std(b, ddof=1)),
                             *np.percentile(b, [2.5, 97.5]), n_boot))
         boots.append(b)

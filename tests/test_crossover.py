@@ -16,6 +16,7 @@ import sim
 import synthetic
 from analysis.crossover import (FIXED_INV_NU, PeakShape, fit_gamma_inf, gls_bursts,
                                 peak_shapes, power_of_L)
+from analysis.load import load_realizations
 
 GAMMAS = np.round(np.arange(1.6, 2.81, 0.05), 10)
 
@@ -153,6 +154,42 @@ def test_crossover_cli_over_files_of_two_distributions(tmp_path):
     stars = pd.read_csv(tmp_path / "figs" / "crossover_gamma_star.csv")
     assert sorted(stars["distribution"].unique()) == ["Weibull rho = 2, sigma0 = 1",
                                                       "uniform [0, 1)"]
+    assert "parabola through 5 points" in out
+    # --peak-window sets the parabola's points for every gamma* of the command: within 0.5 of
+    # the maximum on this grid of step 0.5 is one point each side, not two
+    p = subprocess.run([sys.executable, "-m", "analysis", "--bootstrap", "50", "crossover",
+                        paths[0], "--peak-window", "0.5", "--out", str(tmp_path / "figs3")],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "parabola through the points within 0.5 of the maximum" in p.stdout
+    assert "parabola through 5" not in p.stdout
+    three = pd.read_csv(tmp_path / "figs3" / "crossover_gamma_star.csv")
+    want = peak_shapes(load_realizations(paths[0]), n_boot=50, half_width=1)
+    assert three["gamma_star"].tolist() == pytest.approx([s.gamma_star for s in want])
+    five = stars[stars["file"] == "w.h5"]["gamma_star"].to_numpy()
+    assert not np.allclose(five, three["gamma_star"].to_numpy())
+
+
+def test_a_peak_window_in_gamma_picks_the_points_within_it():
+    """window = W takes the grid points within W of the grid maximum, whatever the spacing:
+    on a grid of step 0.1 around the top, W = 0.2 is the default two points each side, and
+    on a grid of step 0.05, W = 0.2 is four each side."""
+    from analysis.fits import peak_shape
+    coarse = np.round(np.arange(1.5, 3.01, 0.1), 10)
+    fine = np.round(np.arange(1.5, 3.01, 0.05), 10)
+    skew = lambda g: 20 - 30 * (g - 2.2) ** 2 + 25 * (g - 2.2) ** 3      # noqa: E731
+    assert peak_shape(coarse, skew(coarse), window=0.2) == peak_shape(coarse, skew(coarse))
+    assert (peak_shape(fine, skew(fine), window=0.2)
+            == peak_shape(fine, skew(fine), half_width=4))
+    assert peak_shape(fine, skew(fine), window=0.2) != peak_shape(fine, skew(fine))
+
+
+@pytest.mark.parametrize("bad", ["0", "-0.1", "inf", "wide"])
+def test_peak_window_must_be_a_positive_width(bad, tmp_path):
+    p = subprocess.run([sys.executable, "-m", "analysis", "crossover", "missing.h5",
+                        "--peak-window", bad], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert f"--peak-window: needs a positive number (a width in gamma), not '{bad}'" in p.stderr
 
 
 def test_sizes_without_an_error_are_left_out_of_the_fit():
