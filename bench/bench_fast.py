@@ -13,12 +13,22 @@
     .venv/bin/python bench/bench_fast.py --L 513 --direct-repeats 1 --no-memory --no-agreement
     .venv/bin/python bench/bench_fast.py --L 1025 --gamma 2.2 --repeats 1 --direct-repeats 1 \
         --no-memory --no-agreement                       # the direct run alone: ~15 minutes
+    .venv/bin/python bench/bench_fast.py --L 1025 2049 --gamma 2.2 --repeats 1 \
+        --direct-max-L 0 --against HEAD~3 --no-memory --no-agreement
+
+``--against REV`` times the fast method of git revision REV (its sim/fast.py, loaded beside
+today's) on the same thresholds in the same run, and checks that the two give the same
+sequence: the speed-up of a change, measured against its baseline on one machine at one time.
+``--fft-error L ...`` measures the FFT convolution's error against exact sums at random sites
+(the constant behind the fast method's guard of the intact sums, sim/fast.py).
 """
 import argparse
+import importlib.util
 import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -33,10 +43,25 @@ from sim.kernels import kernel_table, run_direct  # noqa: E402
 from sim.model import _cached_fast  # noqa: E402
 
 
-def run_fast(th, L, gamma):
+def run_fast(th, L, gamma, module=fast):
     R, B, pmax, kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = _cached_fast(L, gamma)
-    return fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
-                         T, pmax, far_scale, False)
+    return module.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R,
+                           B, T, pmax, far_scale, False)
+
+
+def fast_at(rev):
+    """sim/fast.py as of git revision ``rev``, imported as a module of its own."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    text = subprocess.run(["git", "-C", root, "show", f"{rev}:sim/fast.py"], check=True,
+                          capture_output=True, text=True).stdout
+    path = os.path.join(tempfile.mkdtemp(prefix="bench_fast_"), "fast_baseline.py")
+    with open(path, "w") as f:
+        f.write(text.replace("from .kernels import", "from sim.kernels import"))
+    spec = importlib.util.spec_from_file_location("fast_baseline", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module         # numba's object mode looks its globals up there
+    spec.loader.exec_module(module)
+    return module
 
 
 def timed(fn, repeats):
@@ -54,15 +79,22 @@ def same(a, b):
 
 def speed(args):
     print(f"## speed: median of {args.repeats} (direct: {args.direct_repeats}), one core\n")
+    base = fast_at(args.against) if args.against else None
+    extra = (f" {args.against} s | vs {args.against} | same as {args.against} |" if base
+             else "")
     print("| L | gamma | direct s | fast s | speed-up | same sequence | flushes | "
-          "exact Z / transfers |")
-    print("|---:|---:|---:|---:|---:|:---:|---:|---:|")
+          f"exact Z / transfers |{extra}")
+    print("|---:|---:|---:|---:|---:|:---:|---:|---:|" + ("---:|---:|:---:|" if base else ""))
+    if base:                                    # compile the baseline outside the timings
+        run_fast(sim.weibull_thresholds(9, 2.0, 0), 9, 2.2, base)
+    times = {}
     for L in args.L:
         th = sim.weibull_thresholds(L, 2.0, seed=L)
         for gamma in args.gamma:
             table = kernel_table(L, gamma)
             _cached_fast(L, gamma)
             t_fast, f = timed(lambda: run_fast(th, L, gamma), args.repeats)
+            times[L, gamma] = t_fast
             if L <= args.direct_max_L:
                 t_dir, d = timed(lambda: run_direct(table, th, L, False, False),
                                  args.direct_repeats)
@@ -71,8 +103,47 @@ def speed(args):
             else:
                 t_dir, ratio, agree = "-", "-", "-"
             flushes, exact, xfer = f[6][:3]
+            if base:
+                t_base, b = timed(lambda: run_fast(th, L, gamma, base), args.repeats)
+                extra = (f" {t_base:.3f} | {t_base / t_fast:.2f} | "
+                         f"{'yes' if same(f, b) else '**no**'} |")
             print(f"| {L} | {gamma:g} | {t_dir} | {t_fast:.3f} | {ratio} | {agree} | "
-                  f"{flushes} | {exact} / {xfer} |", flush=True)
+                  f"{flushes} | {exact} / {xfer} |{extra}", flush=True)
+    print()
+    for (L, gamma), t in sorted(times.items()):
+        half = (L + 1) // 2
+        if (half, gamma) in times:
+            print(f"per doubling, gamma = {gamma:g}: L = {half} -> {L} costs "
+                  f"x{t / times[half, gamma]:.1f} ({times[half, gamma]:.3f} s -> {t:.3f} s)")
+    print()
+
+
+def fft_error(args):
+    """max over random sites of |FFT convolution - exact sum| / far_scale, for the intact map
+    convolution the fast method's intact sums rest on (sim/fast.py: _FFT_REL_ERR)."""
+    import scipy.fft
+    print("## FFT error: |FFT - exact| / far_scale at random sites, random intact maps\n")
+    print("| L | gamma | sites | largest | median | bound used |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    rng = np.random.default_rng(2)
+    for L in args.fft_error:
+        for gamma in (0.5, 2.2, 4.0):
+            kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, gamma, 8, 64)
+            h = L // 2 + 1
+            fold = np.minimum(np.arange(L), L - np.arange(L))
+            grid = kfar.reshape(h, h)[fold[:, None], fold[None, :]]
+            errs = []
+            for broken in (0.1, 0.5, 0.95):
+                intact = (rng.random((L, L)) > broken).astype(np.float64)
+                z = scipy.fft.irfft2(scipy.fft.rfft2(intact, workers=1) * kf_hat, s=(L, L),
+                                     workers=1)
+                for _ in range(args.fft_sites):
+                    y, x = rng.integers(0, L, 2)
+                    exact = float(np.sum(np.roll(grid, (y, x), (0, 1)) * intact))
+                    errs.append(abs(z[y, x] - exact) / far_scale)
+            bound = fast._FFT_REL_ERR if L <= fast._FFT_LARGE_L else fast._FFT_REL_ERR_LARGE
+            print(f"| {L} | {gamma:g} | {len(errs)} | {max(errs):.2e} | "
+                  f"{np.median(errs):.2e} | {bound:.0e} |", flush=True)
     print()
 
 
@@ -131,7 +202,7 @@ def agreement(args):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--L", type=int, nargs="+", default=[65, 129, 257])
+    p.add_argument("--L", type=int, nargs="*", default=[65, 129, 257])
     p.add_argument("--gamma", type=float, nargs="+", default=[0.0, 1.0, 2.2, 3.0, 9.0])
     p.add_argument("--repeats", type=int, default=3, help="repeats of the fast method")
     p.add_argument("--direct-repeats", type=int, default=3)
@@ -142,13 +213,21 @@ def main(argv=None):
     p.add_argument("--dist-seeds", type=int, default=30, help="seeds of the L = 257 sample")
     p.add_argument("--no-memory", action="store_true")
     p.add_argument("--no-agreement", action="store_true")
+    p.add_argument("--against", metavar="REV",
+                   help="also time the fast method of git revision REV, same thresholds")
+    p.add_argument("--fft-error", type=int, nargs="*", default=[], metavar="L",
+                   help="measure the FFT convolution's error at these sizes")
+    p.add_argument("--fft-sites", type=int, default=15, help="sites per map of --fft-error")
     args = p.parse_args(argv)
 
     th = sim.weibull_thresholds(9, 2.0, 0)      # compile or load the caches outside timings
     run_fast(th, 9, 2.2)
     run_direct(kernel_table(9, 2.2), th, 9, False, False)
     print(f"# fast method vs direct method\n# machine: {machine()}\n")
-    speed(args)
+    if args.fft_error:
+        fft_error(args)
+    if args.L:
+        speed(args)
     if not args.no_memory:
         memory(args)
     if not args.no_agreement:

@@ -54,10 +54,20 @@ AUTO_MIN_L = 65
 # bound holds against the rounding of the two sums (each ~1e-16 per term).
 _BOUND_SLACK = 1e-9
 # Error of the FFT circular convolution against its largest possible output, far_scale
-# (measured at most 4.3e-16 on random intact maps at L = 257 and 1025, gamma 1 to 3; taken
+# (measured at most 5.7e-16 on random intact maps at L = 257 and 1025, gamma 1 to 3; taken
 # as 1e-15). Where it could cost a failing fiber's intact sum more than Z_REL_TARGET
 # relative, the sum is recomputed exactly.
+#
+# Above L = 1025 (2049 = 3 x 683 and 4097 = 17 x 241 take pocketfft's Bluestein path) the
+# error is larger, at most 1.5e-15 (bench_fast.py --fft-error), and the bound follows the
+# intact fraction f of the map convolved: by Parseval, with |Kfar^| <= far_scale, the error's
+# root mean square over the sites is about eps sqrt(f) far_scale or less (measured: the
+# largest error falls like f on random maps, and stays under 1.5e-15 sqrt(f) far_scale for f
+# from 0.005 to 0.9). The bound taken there is 3e-15 sqrt(f) far_scale. A constant bound would recompute exactly most intact sums of the
+# last avalanche, which are small: 222,549 of them at L = 2049, gamma = 2.2, with 1e-14.
 _FFT_REL_ERR = 1e-15
+_FFT_REL_ERR_LARGE = 3e-15
+_FFT_LARGE_L = 1025
 Z_REL_TARGET = 1e-12
 # Once at most N / ENDGAME fibers are intact, the rest runs by the direct method over them.
 ENDGAME = 64
@@ -77,70 +87,90 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L):
 
 
 @njit(cache=True, nogil=True)
-def _fold_rows(L, y0, x0, FY, FX):
-    """FY[y] = h * (folded |y - y0|), FX[x] = folded |x - x0|: Kfar of (y, x) seen from
-    (y0, x0) is then kfar[FY[y] + FX[x]], two lookups in arrays that stay in L1."""
+def _zguard(far_scale, L, n_intact, scaled):
+    """Below this an intact sum is recomputed exactly: where the FFT's error (of the intact
+    map with n_intact fibers, convolved at the last flush) could exceed Z_REL_TARGET of it.
+    ``scaled``: the bound of the sizes above _FFT_LARGE_L, which follows sqrt(n_intact / N)."""
+    if not scaled:
+        return far_scale * _FFT_REL_ERR / Z_REL_TARGET
+    return far_scale * _FFT_REL_ERR_LARGE * math.sqrt(n_intact / (L * L)) / Z_REL_TARGET
+
+
+@njit(cache=True, nogil=True)
+def fold_tables(L):
+    """FY[d + L] = h * min(|d|, L - |d|), FX[d + L] = min(|d|, L - |d|) for -L <= d < L, with
+    h = L // 2 + 1: Kfar between rows y, y' and columns x, x' is kfar[FY[y - y' + L] +
+    FX[x - x' + L]], two lookups in tables of 2L entries that stay in the caches."""
+    FY = np.empty(2 * L, dtype=np.int64)
+    FX = np.empty(2 * L, dtype=np.int64)
     h = L // 2 + 1
-    for y in range(L):
-        d = abs(y - y0)
-        FY[y] = min(d, L - d) * h
-        d = abs(y - x0)
-        FX[y] = min(d, L - d)
+    for k in range(2 * L):
+        d = abs(k - L)
+        FX[k] = min(d, L - d)
+        FY[k] = FX[k] * h
+    return FY, FX
 
 
 @njit(cache=True, nogil=True)
-def _far_at(kfar, L, psy, psx, pc, q0, q1, i, FY, FX):
+def _far_at(kfar, L, psy, psx, pc, q0, q1, yi, xi, FY, FX):
     """sum over pending q in [q0, q1) of pc[q] * Kfar(r_{q,i}), in pending order."""
-    _fold_rows(L, i // L, i % L, FY, FX)
     s = 0.0
     for q in range(q0, q1):
-        s += pc[q] * kfar[FY[psy[q]] + FX[psx[q]]]
+        s += pc[q] * kfar[FY[psy[q] - yi + L] + FX[psx[q] - xi + L]]
     return s
 
 
 @njit(cache=True, nogil=True)
-def _kfar_sum(kfar, L, psy, psx, q0, q1, j, FY, FX):
+def _kfar_sum(kfar, L, psy, psx, q0, q1, yj, xj, FY, FX):
     """sum over q in [q0, q1) of Kfar(r_{q,j}): the far kernel of failures since the flush."""
-    _fold_rows(L, j // L, j % L, FY, FX)
     s = 0.0
     for q in range(q0, q1):
-        s += kfar[FY[psy[q]] + FX[psx[q]]]
+        s += kfar[FY[psy[q] - yj + L] + FX[psx[q] - xj + L]]
     return s
 
 
 @njit(cache=True, nogil=True)
-def _add_candidate(i, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc, P, zfrom, FY, FX):
+def _add_candidate(i, cand, cy, cx, pos, far, zs, ncand, kfar, L, psy, psx, pc, P, zfrom,
+                   FY, FX):
     """Watch fiber i exactly: its pending far field, and (for its intact sum, should it fail)
-    the far kernel of the failures since the last flush, both in one pass, in pending order."""
+    the far kernel of the failures since the last flush, both in one pass, in pending order.
+    Beside cand[k], by the same slot k: the candidate's row cy[k] and column cx[k], its far
+    field far[k] and its zs[k], so that the passes over the candidates read them in order."""
+    yi = i // L
+    xi = i - yi * L
     pos[i] = ncand
     cand[ncand] = i
-    yi = i // L
-    _fold_rows(L, yi, i - yi * L, FY, FX)
+    cy[ncand] = yi
+    cx[ncand] = xi
     f = 0.0
     for q in range(zfrom):
-        f += pc[q] * kfar[FY[psy[q]] + FX[psx[q]]]
+        f += pc[q] * kfar[FY[psy[q] - yi + L] + FX[psx[q] - xi + L]]
     z = 0.0
     for q in range(zfrom, P):
-        k = kfar[FY[psy[q]] + FX[psx[q]]]
+        k = kfar[FY[psy[q] - yi + L] + FX[psx[q] - xi + L]]
         f += pc[q] * k
         z += k
-    far[i] = f
-    zs[i] = z
+    far[ncand] = f
+    zs[ncand] = z
     return ncand + 1
 
 
 @njit(cache=True, nogil=True)
-def _remove_candidate(i, cand, pos, ncand):
+def _remove_candidate(i, cand, cy, cx, far, zs, pos, ncand):
     k = pos[i]
     last = cand[ncand - 1]
     cand[k] = last
+    cy[k] = cy[ncand - 1]
+    cx[k] = cx[ncand - 1]
+    far[k] = far[ncand - 1]
+    zs[k] = zs[ncand - 1]
     pos[last] = k
     pos[i] = -1
     return ncand - 1
 
 
 @njit(cache=True, nogil=True)
-def _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U, limit, drive,
+def _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, U, limit, drive,
                 kfar, psy, psx, pc, P, zfrom, FY, FX):
     """Make a candidate of every intact non-candidate of block b with m_i - U_b <= limit.
 
@@ -166,9 +196,9 @@ def _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U, limit, drive
         if first < 0:
             nbmin[b] = np.inf
             return ncand, limit
-        ncand = _add_candidate(first, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc, P,
-                               zfrom, FY, FX)
-        limit = min(limit, mfirst - far[first])
+        ncand = _add_candidate(first, cand, cy, cx, pos, far, zs, ncand, kfar, L, psy, psx,
+                               pc, P, zfrom, FY, FX)
+        limit = min(limit, mfirst - far[ncand - 1])
     nb = np.inf
     for y in range(y0, y1):
         for x in range(x0, x1):
@@ -177,10 +207,10 @@ def _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U, limit, drive
             if mi == np.inf or pos[i] >= 0:
                 continue
             if mi - Ub <= limit:
-                ncand = _add_candidate(i, cand, pos, far, zs, ncand, kfar, L, psy, psx, pc,
-                                       P, zfrom, FY, FX)
+                ncand = _add_candidate(i, cand, cy, cx, pos, far, zs, ncand, kfar, L, psy,
+                                       psx, pc, P, zfrom, FY, FX)
                 if drive:
-                    limit = min(limit, mi - far[i])
+                    limit = min(limit, mi - far[ncand - 1])
             elif mi < nb:
                 nb = mi
     nbmin[b] = nb
@@ -203,17 +233,14 @@ def _refresh_all_blocks(G, B, L, m, pos, nbmin):
 
 
 @njit(cache=True)  # the object-mode block takes the GIL itself; run_fast releases it
-def _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos, far,
-           nbmin, G, B):
+def _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos, nbmin, G, B):
     with objmode():
         _flush_py(cgrid, intact, m, zbase, kf_hat, L)
     for q in range(P):
         cgrid[psite[q]] = 0.0
     U[:] = 0.0
     for k in range(ncand):
-        i = cand[k]
-        pos[i] = -1
-        far[i] = 0.0
+        pos[cand[k]] = -1
     _refresh_all_blocks(G, B, L, m, pos, nbmin)
 
 
@@ -223,7 +250,7 @@ def _collect(cand, ncand, m, far, E, out):
     n = 0
     for k in range(ncand):
         i = cand[k]
-        if m[i] - far[i] <= E:
+        if m[i] - far[k] <= E:
             out[n] = i
             n += 1
     out[:n] = np.sort(out[:n])
@@ -243,9 +270,10 @@ def _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P, FY, FX):
         if m[i] == np.inf:
             continue
         if pos[i] >= 0:
-            f = far[i]
+            f = far[pos[i]]
         else:
-            f = _far_at(kfar, L, psy, psx, pc, 0, P, i, FY, FX)
+            yi = i // L
+            f = _far_at(kfar, L, psy, psx, pc, 0, P, yi, i - yi * L, FY, FX)
             if f > U[blk[i]] or m[i] - f <= E:
                 bad += 1
         total += th[i] - m[i] + E + f
@@ -340,7 +368,7 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
 
 @njit(cache=True, nogil=True)
 def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T, pmax,
-             far_scale, check, endgame=ENDGAME):
+             far_scale, check, endgame=ENDGAME, fft_model=-1):
     """Simulate one realization to global failure by the fast method (see the module doc).
 
     Same returns as :func:`sim.kernels.run_direct`, and a tuple of counters: (flushes,
@@ -349,10 +377,13 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     intact sum).
 
     ``check`` also audits, after every drive and step, every deferred fiber exactly
-    (O(N * pending)): for tests.
+    (O(N * pending)): for tests. ``fft_model`` picks the bound of the FFT's error behind the
+    exact fallback of the intact sums: -1 by size (the scaled one above L = 1025), 0 the
+    constant one, 1 the scaled one (so that tests run it on small lattices).
     """
     N = L * L
     G = (L + B - 1) // B
+    GG = G * G
     has_far = far_scale > 0.0
     m = th.copy()
     intact = np.ones(N, dtype=np.uint8)
@@ -364,10 +395,12 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     pc = np.empty(N, dtype=np.float64)
     cand = np.empty(N, dtype=np.int64)
     pos = np.full(N, -1, dtype=np.int64)
-    far = np.zeros(N, dtype=np.float64)   # candidates: exact pending far field
-    zs = np.zeros(N, dtype=np.float64)    # candidates: sum of Kfar over failures since flush
-    FY = np.empty(L, dtype=np.int64)      # scratch of _fold_rows
-    FX = np.empty(L, dtype=np.int64)
+    far = np.zeros(N, dtype=np.float64)   # candidate k: exact pending far field
+    zs = np.zeros(N, dtype=np.float64)    # candidate k: sum of Kfar over failures since flush
+    zsf = np.zeros(N, dtype=np.float64)   # zs of this step's failures
+    cy = np.empty(N, dtype=np.int32)      # the candidates' rows and columns
+    cx = np.empty(N, dtype=np.int32)
+    FY, FX = fold_tables(L)
     blk = np.empty(N, dtype=np.int64)
     for y in range(L):
         for x in range(L):
@@ -385,7 +418,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     stress = np.empty(N, dtype=np.float64)
     start = np.empty(N, dtype=np.int64)
     nn = near_w.shape[0]
-    zguard = far_scale * _FFT_REL_ERR / Z_REL_TARGET
+    scaled = L > _FFT_LARGE_L if fft_model < 0 else fft_model == 1
+    zguard = _zguard(far_scale, L, N, scaled)
     work_budget = 8.0 * N * math.log2(N)
 
     E = 0.0          # uniform load per intact fiber: the drive plus every Kmin share
@@ -408,8 +442,9 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     while n_intact > 0:
         # ---- the drive: the smallest exact margin, among candidates and watched blocks
         if has_far and P >= pmax:
-            _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos, far,
+            _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
                    nbmin, G, B)
+            zguard = _zguard(far_scale, L, n_intact, scaled)
             n_flush += 1
             P = 0
             zfrom = 0
@@ -417,7 +452,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
         best = np.inf
         for k in range(ncand):
             i = cand[k]
-            v = m[i] - far[i]
+            v = m[i] - far[k]
             if v < best:
                 best = v
         b0 = 0
@@ -428,12 +463,13 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 lb0 = lb
                 b0 = b
         if lb0 <= best:
-            ncand, best = _scan_block(b0, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U,
-                                      best, True, kfar, psy, psx, pc, P, zfrom, FY, FX)
+            ncand, best = _scan_block(b0, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin,
+                                      U, best, True, kfar, psy, psx, pc, P, zfrom, FY, FX)
         for b in range(G * G):
             if nbmin[b] - U[b] <= best:
-                ncand, best = _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U,
-                                          best, True, kfar, psy, psx, pc, P, zfrom, FY, FX)
+                ncand, best = _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
+                                          nbmin, U, best, True, kfar, psy, psx, pc, P, zfrom,
+                                          FY, FX)
         F += (best - E) * n_intact
         E = best
         stress[n_aval] = F / N
@@ -450,10 +486,11 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             size += n_fail
             for a in range(n_fail):
                 j = failing[a]
-                loads[a] = th[j] - m[j] + E + far[j]
+                loads[a] = th[j] - m[j] + E + far[pos[j]]
+                zsf[a] = zs[pos[j]]
                 m[j] = np.inf
                 intact[j] = 0
-                ncand = _remove_candidate(j, cand, pos, ncand)
+                ncand = _remove_candidate(j, cand, cy, cx, far, zs, pos, ncand)
                 order[n_broken] = j
                 n_broken += 1
             n_intact -= n_fail
@@ -462,7 +499,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             if has_far and n_intact * endgame <= N:
                 if P > 0 or ncand > 0:
                     _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
-                           far, nbmin, G, B)
+                           nbmin, G, B)
+                    zguard = _zguard(far_scale, L, n_intact, scaled)
                     n_flush += 1
                 n_aval, n_broken, max_err = _endgame(
                     ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, order,
@@ -473,7 +511,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             if pre:
                 # too many failures since the intact sums were flushed: flush them first
                 _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
-                       far, nbmin, G, B)
+                       nbmin, G, B)
+                zguard = _zguard(far_scale, L, n_intact, scaled)
                 n_flush += 1
                 P = 0
                 ncand = 0
@@ -504,8 +543,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                     if pre:
                         z += zbase[j]
                     else:
-                        zstep = _kfar_sum(kfar, L, psy, psx, P, P + n_fail, j, FY, FX)
-                        z += zbase[j] - (zs[j] + zstep)
+                        zstep = _kfar_sum(kfar, L, psy, psx, P, P + n_fail, yj, xj, FY, FX)
+                        z += zbase[j] - (zsf[a] + zstep)
                     if z < zguard:
                         z = _intact_sum(ktab, intact, L, yj, xj)
                         n_exact += 1
@@ -540,21 +579,21 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 if has_far:
                     cgrid[j] = c
                     if not big:
-                        U += c * T[blk[j]]
-                        _fold_rows(L, yj, xj, FY, FX)
+                        Tj = T[blk[j]]
+                        for b in range(GG):       # a loop: no temporary array per failure
+                            U[b] += c * Tj[b]
                         for k in range(ncand):
-                            i = cand[k]
-                            yi = i // L
-                            kk = kfar[FY[yi] + FX[i - yi * L]]
-                            far[i] += c * kk
-                            zs[i] += kk
+                            kk = kfar[FY[cy[k] - yj + L] + FX[cx[k] - xj + L]]
+                            far[k] += c * kk
+                            zs[k] += kk
             if has_far:          # without a far field nothing is ever pending
                 P += n_fail
             if refresh:
                 _refresh_all_blocks(G, B, L, m, pos, nbmin)
             if big:
                 _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
-                       far, nbmin, G, B)
+                       nbmin, G, B)
+                zguard = _zguard(far_scale, L, n_intact, scaled)
                 n_flush += 1
                 P = 0
                 zfrom = 0
@@ -562,8 +601,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             # ---- the next step: promote what could be over threshold, then test exactly
             for b in range(G * G):
                 if nbmin[b] - U[b] <= E:
-                    ncand, _ = _scan_block(b, G, B, L, m, pos, cand, far, zs, ncand, nbmin, U,
-                                           E, False, kfar, psy, psx, pc, P, zfrom, FY, FX)
+                    ncand, _ = _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
+                                           nbmin, U, E, False, kfar, psy, psx, pc, P, zfrom, FY, FX)
             n_fail = _collect(cand, ncand, m, far, E, failing)
             if check:
                 bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P,

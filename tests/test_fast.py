@@ -10,14 +10,15 @@ from sim.kernels import kernel_table, run_direct
 GAMMAS = [0.0, 0.5, 1.0, 1.5, 2.2, 3.0, 9.0, 30.0]
 
 
-def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True, endgame=fast.ENDGAME):
+def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True, endgame=fast.ENDGAME,
+              fft_model=-1):
     R0, B0, p0 = fast.default_params(L, gamma)
     R = (R0 if R is None else R) if gamma > 0 else 0
     B = B0 if B is None else B
     pmax = p0 if pmax is None else pmax
     kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B)
     return fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
-                         T, pmax, far_scale, check, endgame)
+                         T, pmax, far_scale, check, endgame, fft_model)
 
 
 def _assert_same_process(f, d):
@@ -53,6 +54,38 @@ def test_same_as_direct_with_frequent_flushes(L, gamma):
         _assert_audit_clean(f)
         if gamma > 0 and L >= 11:
             assert f[6][0] > 0               # flushes happened
+
+
+@pytest.mark.parametrize("gamma", [1.0, 2.2, 9.0, 30.0])
+@pytest.mark.parametrize("L", [11, 33])
+def test_the_bound_of_large_lattices_on_small_ones(L, gamma):
+    """Above L = 1025 the FFT's error bound follows the intact fraction of the last flush,
+    so the exact fallback of the intact sums comes later in the run: run that bound here,
+    with flushes every few failures, against the direct method and the audit (every intact
+    sum to 1e-12 of its compensated exact value)."""
+    for seed in range(3):
+        th = sim.weibull_thresholds(L, 2.0, seed=7 * L + seed)
+        d = run_direct(kernel_table(L, gamma), th, L, False, False)
+        f = _run_fast(th, L, gamma, R=2, B=3, pmax=7, fft_model=1)
+        _assert_same_process(f, d)
+        _assert_audit_clean(f)
+        assert f[6][0] > 0                   # flushes happened
+    # the guard is lower with the scaled bound: it never recomputes more intact sums exactly
+    th = sim.weibull_thresholds(L, 2.0, seed=1)
+    scaled = _run_fast(th, L, gamma, R=2, B=3, pmax=7, fft_model=1)
+    constant = _run_fast(th, L, gamma, R=2, B=3, pmax=7, fft_model=0)
+    assert scaled[6][1] <= constant[6][1]
+    if L == 33 and gamma >= 9:
+        assert scaled[6][1] > 0              # and the exact fallback runs under it
+
+
+def test_the_scaled_guard_follows_the_intact_fraction():
+    g = fast._zguard
+    assert g(10.0, 33, 33 * 33, False) == pytest.approx(10.0 * fast._FFT_REL_ERR / 1e-12)
+    assert g(10.0, 33, 33 * 33, True) == pytest.approx(10.0 * fast._FFT_REL_ERR_LARGE / 1e-12)
+    assert g(10.0, 33, 33 * 33 // 4, True) == pytest.approx(g(10.0, 33, 33 * 33, True) / 2,
+                                                           rel=1e-3)
+    assert g(10.0, 33, 0, True) == 0.0
 
 
 @pytest.mark.parametrize("gamma", [0.0, 1.0, 2.2, 3.0, 9.0])
