@@ -122,9 +122,10 @@ def fft_error(args):
     """max over random sites of |FFT convolution - exact sum| / far_scale, for the intact map
     convolution the fast method's intact sums rest on (sim/fast.py: _FFT_REL_ERR)."""
     import scipy.fft
-    print("## FFT error: |FFT - exact| / far_scale at random sites, random intact maps\n")
-    print("| L | gamma | sites | largest | median | bound used |")
-    print("|---:|---:|---:|---:|---:|---:|")
+    print("## FFT error: |FFT - exact| / far_scale at random sites of random intact maps (f "
+          "intact: 0.9, 0.5, 0.05, 0.005)\n")
+    print("| L | gamma | sites | largest | median | largest / sqrt(f) | bound used |")
+    print("|---:|---:|---:|---:|---:|---:|---:|")
     rng = np.random.default_rng(2)
     for L in args.fft_error:
         for gamma in (0.5, 2.2, 4.0):
@@ -132,8 +133,8 @@ def fft_error(args):
             h = L // 2 + 1
             fold = np.minimum(np.arange(L), L - np.arange(L))
             grid = kfar.reshape(h, h)[fold[:, None], fold[None, :]]
-            errs = []
-            for broken in (0.1, 0.5, 0.95):
+            errs, scaled = [], []
+            for broken in (0.1, 0.5, 0.95, 0.995):
                 intact = (rng.random((L, L)) > broken).astype(np.float64)
                 z = scipy.fft.irfft2(scipy.fft.rfft2(intact, workers=1) * kf_hat, s=(L, L),
                                      workers=1)
@@ -141,9 +142,11 @@ def fft_error(args):
                     y, x = rng.integers(0, L, 2)
                     exact = float(np.sum(np.roll(grid, (y, x), (0, 1)) * intact))
                     errs.append(abs(z[y, x] - exact) / far_scale)
-            bound = fast._FFT_REL_ERR if L <= fast._FFT_LARGE_L else fast._FFT_REL_ERR_LARGE
+                    scaled.append(errs[-1] / np.sqrt(intact.mean()))
+            bound = (f"{fast._FFT_REL_ERR:.0e}" if L <= fast._FFT_LARGE_L
+                     else f"{fast._FFT_REL_ERR_LARGE:.0e} sqrt(f)")
             print(f"| {L} | {gamma:g} | {len(errs)} | {max(errs):.2e} | "
-                  f"{np.median(errs):.2e} | {bound:.0e} |", flush=True)
+                  f"{np.median(errs):.2e} | {max(scaled):.2e} | {bound} |", flush=True)
     print()
 
 

@@ -54,17 +54,18 @@ AUTO_MIN_L = 65
 # bound holds against the rounding of the two sums (each ~1e-16 per term).
 _BOUND_SLACK = 1e-9
 # Error of the FFT circular convolution against its largest possible output, far_scale
-# (measured at most 5.7e-16 on random intact maps at L = 257 and 1025, gamma 1 to 3; taken
-# as 1e-15). Where it could cost a failing fiber's intact sum more than Z_REL_TARGET
-# relative, the sum is recomputed exactly.
+# (measured at most 5.7e-16 on random intact maps at L = 257 and 1025, gamma 1 to 3, and
+# 7.8e-16 at 1025 in bench_fast.py --fft-error; taken as 1e-15). Where it could cost a
+# failing fiber's intact sum more than Z_REL_TARGET relative, the sum is recomputed exactly.
 #
 # Above L = 1025 (2049 = 3 x 683 and 4097 = 17 x 241 take pocketfft's Bluestein path) the
-# error is larger, at most 1.5e-15 (bench_fast.py --fft-error), and the bound follows the
-# intact fraction f of the map convolved: by Parseval, with |Kfar^| <= far_scale, the error's
-# root mean square over the sites is about eps sqrt(f) far_scale or less (measured: the
-# largest error falls like f on random maps, and stays under 1.5e-15 sqrt(f) far_scale for f
-# from 0.005 to 0.9). The bound taken there is 3e-15 sqrt(f) far_scale. A constant bound would recompute exactly most intact sums of the
-# last avalanche, which are small: 222,549 of them at L = 2049, gamma = 2.2, with 1e-14.
+# error is larger, up to 1.5e-15, and the bound follows the intact fraction f of the map
+# convolved: by Parseval, with |Kfar^| <= far_scale, the error's root mean square over the
+# sites is about eps sqrt(f) far_scale or less (measured: the largest error falls like f on
+# random maps, and stays under 1.6e-15 sqrt(f) far_scale for f from 0.005 to 0.9 at L = 2049
+# and 4097). The bound taken there is 3e-15 sqrt(f) far_scale. A constant bound would
+# recompute exactly most intact sums of the last avalanche, which are small: 222,549 of them
+# at L = 2049, gamma = 2.2, with 1e-14.
 _FFT_REL_ERR = 1e-15
 _FFT_REL_ERR_LARGE = 3e-15
 _FFT_LARGE_L = 1025
