@@ -123,6 +123,13 @@ class _Reader:
             self.fail(node, key, f"cannot read the value {node.value!r} "
                                  f"({getattr(exc, 'problem', None) or exc})")
 
+    def choice(self, node, key, options):
+        """A scalar that must be one of ``options``."""
+        value = self.scalar(node, key)
+        if value not in options:
+            self.fail(node, key, f"expected one of {', '.join(options)}, got {value!r}")
+        return value
+
     def number(self, node, key, *, integer=False, minimum=None, strict=False, maximum=None):
         v = self.scalar(node, key)
         if isinstance(v, str) and node.style is None and _SCIENTIFIC.match(v):
@@ -218,10 +225,7 @@ def _model(rd, node):
     m = rd.mapping(node, "model", keys)
     distribution = "weibull"
     if "distribution" in m:
-        distribution = rd.scalar(m["distribution"], "model.distribution")
-        if distribution not in sim.DISTRIBUTIONS:
-            rd.fail(m["distribution"], "model.distribution",
-                    f"expected one of {', '.join(sim.DISTRIBUTIONS)}, got {distribution!r}")
+        distribution = rd.choice(m["distribution"], "model.distribution", sim.DISTRIBUTIONS)
     own = sim.disorder.PARAMETERS[distribution]
     params = {}
     for key in keys[1:]:
@@ -304,10 +308,7 @@ def parse_spec(text: str, path: str = "<spec>") -> Spec:
 
     method = "auto"
     if "method" in top:
-        method = rd.scalar(top["method"], "method")
-        if method not in sim.METHODS:
-            rd.fail(top["method"], "method",
-                    f"expected one of {', '.join(sim.METHODS)}, got {method!r}")
+        method = rd.choice(top["method"], "method", sim.METHODS)
 
     anchored = path != "<spec>"
     folder = os.path.dirname(os.path.abspath(path)) if anchored else os.getcwd()
