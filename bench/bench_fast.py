@@ -43,8 +43,23 @@ from sim.kernels import kernel_table, run_direct  # noqa: E402
 from sim.model import _cached_fast  # noqa: E402
 
 
+_BASE_TABLES = {}
+
+
+def tables_of(L, gamma, module=fast):
+    """``module``'s parameters and tables at (L, gamma): today's (cached as ``simulate`` has
+    them), or a baseline's from fast_at, built by its own default_params and fast_tables."""
+    if module is fast:
+        return _cached_fast(L, gamma)
+    if (L, gamma) not in _BASE_TABLES:
+        R, B, pmax = module.default_params(L, gamma)
+        _BASE_TABLES[L, gamma] = (R, B, pmax) + module.fast_tables(L, gamma, R, B)
+    return _BASE_TABLES[L, gamma]
+
+
 def run_fast(th, L, gamma, module=fast):
-    R, B, pmax, kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = _cached_fast(L, gamma)
+    """One realization by ``module``'s fast method, with its own parameters and tables."""
+    R, B, pmax, kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = tables_of(L, gamma, module)
     return module.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R,
                            B, T, pmax, far_scale, False)
 
@@ -92,7 +107,9 @@ def speed(args):
         th = sim.weibull_thresholds(L, 2.0, seed=L)
         for gamma in args.gamma:
             table = kernel_table(L, gamma)
-            _cached_fast(L, gamma)
+            tables_of(L, gamma)                 # tables built outside the timings
+            if base:
+                tables_of(L, gamma, base)
             t_fast, f = timed(lambda: run_fast(th, L, gamma), args.repeats)
             times[L, gamma] = t_fast
             if L <= args.direct_max_L:

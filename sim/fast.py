@@ -14,11 +14,18 @@ kernel is split into three parts, K = Kmin + Knear + Kfar:
 
 A fiber i carries sigma_i = th_i - m_i + E + far_i, where m_i is its margin (threshold minus the
 load applied so far) and far_i the pending far field. far_i is bounded by U_b, a sum over
-pending failures of c_p times the largest Kfar between p's block and i's block (the lattice is
-cut into B x B blocks): a fiber with m_i - U_b > E cannot be over its threshold. The fibers
-that could be (the *candidates*) carry far_i exactly, summed in pending order, and are the only
-ones ever examined one by one; the others are watched through the minimum margin of their
-block. The drive's minimum and every step's failures are found among the candidates.
+pending failures of c_p times the largest Kfar between p and i's block: a fiber with
+m_i - U_b > E cannot be over its threshold. The lattice is cut into B x B blocks, and the
+blocks into groups of k x k; the bound is two levels deep, so that it stays tight near a
+failure and cheap far from it. A failure adds to each block of the 3 x 3 groups around its
+own the largest Kfar between its block and that block (Uf), and to every other group the
+largest Kfar between the two groups (Uc): U_b = Uf_b + Uc_(b's group), about (3k)^2 +
+(L / kB)^2 additions per failure. The fibers that could be over threshold (the *candidates*)
+carry far_i exactly, summed in pending order, and are the only ones ever examined one by one;
+the others are watched through the minimum margin of their block, and the blocks through the
+smallest nbmin - Uf of their group. The drive's minimum and every step's failures are found
+among the candidates. Which fibers are candidates, and when they became so, changes no
+result: a candidate's far_i is the same sum in the same order whenever it was made one.
 
 The intact sum Z_j = Kmin * n_intact + (near part, exact) + (far part) takes its far part from
 the last flush (an FFT convolution of the intact map with Kfar) minus the pending failures near
@@ -171,9 +178,9 @@ def _remove_candidate(i, cand, cy, cx, far, zs, pos, ncand):
 
 
 @njit(cache=True, nogil=True)
-def _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, U, limit, drive,
+def _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, Ub, limit, drive,
                 kfar, psy, psx, pc, P, zfrom, FY, FX):
-    """Make a candidate of every intact non-candidate of block b with m_i - U_b <= limit.
+    """Make a candidate of every intact non-candidate of block b with m_i - Ub <= limit.
 
     With ``drive``, ``limit`` is the best exact value m_i - far_i found so far: the block's
     smallest margin is made a candidate first (it may lower the limit), then every fiber that
@@ -184,7 +191,6 @@ def _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, U, limi
     bx = b - by * G
     y0, y1 = by * B, min((by + 1) * B, L)
     x0, x1 = bx * B, min((bx + 1) * B, L)
-    Ub = U[b]
     if drive:
         first = -1
         mfirst = np.inf
@@ -219,8 +225,51 @@ def _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, U, limi
 
 
 @njit(cache=True, nogil=True)
-def _refresh_all_blocks(G, B, L, m, pos, nbmin):
-    """Every block's minimum margin over its intact non-candidates."""
+def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, Uf, Uc, cmin,
+                limit, drive, kfar, psy, psx, pc, P, zfrom, FY, FX):
+    """Scan every block of group C whose bound could reach ``limit`` (see _scan_block); with
+    ``drive``, the block with the smallest bound first. Sets cmin[C] exactly.
+    Returns (ncand, limit)."""
+    gy = C // Gc
+    gx = C - gy * Gc
+    r0, r1 = gy * k, min((gy + 1) * k, G)
+    c0, c1 = gx * k, min((gx + 1) * k, G)
+    uc = Uc[C]
+    if drive:
+        first = -1
+        lfirst = np.inf
+        for by in range(r0, r1):
+            for bx in range(c0, c1):
+                b = by * G + bx
+                v = nbmin[b] - Uf[b]
+                if v < lfirst:
+                    lfirst = v
+                    first = b
+        if first >= 0 and lfirst - uc <= limit:
+            ncand, limit = _scan_block(first, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
+                                       nbmin, Uf[first] + uc, limit, True, kfar, psy, psx, pc,
+                                       P, zfrom, FY, FX)
+    low = np.inf
+    for by in range(r0, r1):
+        for bx in range(c0, c1):
+            b = by * G + bx
+            v = nbmin[b] - Uf[b]
+            if v - uc <= limit:
+                ncand, limit = _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
+                                           nbmin, Uf[b] + uc, limit, drive, kfar, psy, psx,
+                                           pc, P, zfrom, FY, FX)
+                v = nbmin[b] - Uf[b]
+            if v < low:
+                low = v
+    cmin[C] = low
+    return ncand, limit
+
+
+@njit(cache=True, nogil=True)
+def _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group):
+    """Every block's minimum margin over its intact non-candidates, and every group's
+    smallest nbmin - Uf."""
+    cmin[:] = np.inf
     for b in range(G * G):
         by = b // G
         bx = b - by * G
@@ -231,18 +280,21 @@ def _refresh_all_blocks(G, B, L, m, pos, nbmin):
                 if pos[i] < 0 and m[i] < nb:
                     nb = m[i]
         nbmin[b] = nb
+        cmin[group[b]] = min(cmin[group[b]], nb - Uf[b])
 
 
 @njit(cache=True)  # the object-mode block takes the GIL itself; run_fast releases it
-def _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos, nbmin, G, B):
+def _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand, ncand,
+           pos, nbmin, G, B):
     with objmode():
         _flush_py(cgrid, intact, m, zbase, kf_hat, L)
     for q in range(P):
         cgrid[psite[q]] = 0.0
-    U[:] = 0.0
+    Uf[:] = 0.0
+    Uc[:] = 0.0
     for k in range(ncand):
         pos[cand[k]] = -1
-    _refresh_all_blocks(G, B, L, m, pos, nbmin)
+    _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group)
 
 
 @njit(cache=True, nogil=True)
@@ -259,7 +311,7 @@ def _collect(cand, ncand, m, far, E, out):
 
 
 @njit(cache=True, nogil=True)
-def _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P, FY, FX):
+def _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy, psx, pc, P, FY, FX):
     """Assertion mode: every deferred fiber checked exactly. Returns (violations, load error).
 
     A violation is a non-candidate whose exact pending far field exceeds its block's bound, or
@@ -275,7 +327,8 @@ def _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P, FY, FX):
         else:
             yi = i // L
             f = _far_at(kfar, L, psy, psx, pc, 0, P, yi, i - yi * L, FY, FX)
-            if f > U[blk[i]] or m[i] - f <= E:
+            b = blk[i]
+            if f > Uf[b] + Uc[group[b]] or m[i] - f <= E:
                 bad += 1
         total += th[i] - m[i] + E + f
     err = abs(total - F) / F if F > 0.0 else abs(total)
@@ -384,7 +437,9 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     """
     N = L * L
     G = (L + B - 1) // B
-    GG = G * G
+    k_group, Tc, kbt, D1, dmin, nbr, nnbr = T
+    Gc = (G + k_group - 1) // k_group
+    GGc = Gc * Gc
     has_far = far_scale > 0.0
     m = th.copy()
     intact = np.ones(N, dtype=np.uint8)
@@ -406,8 +461,18 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     for y in range(L):
         for x in range(L):
             blk[y * L + x] = (y // B) * G + x // B
-    U = np.zeros(G * G, dtype=np.float64)
+    group = np.empty(G * G, dtype=np.int64)
+    for by in range(G):
+        for bx in range(G):
+            group[by * G + bx] = (by // k_group) * Gc + bx // k_group
+    Uf = np.zeros(G * G, dtype=np.float64)   # the bound of blocks from nearby failures
+    Uc = np.zeros(GGc, dtype=np.float64)     # the bound of groups from the other failures
+    cmin = np.empty(GGc, dtype=np.float64)   # group C: at most min of nbmin - Uf over it
     nbmin = np.empty(G * G, dtype=np.float64)
+    n_local = 0                              # blocks a failure's bound update visits
+    for a in range(Gc):
+        n_local = max(n_local, nnbr[a])
+    n_local = n_local * n_local + GGc
     wrap = np.empty(L + 2 * R, dtype=np.int64)
     for k in range(L + 2 * R):
         wrap[k] = (k - R) % L
@@ -439,12 +504,12 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     n_xfer = 0
     ended = False
     kfar_max = kfar.max()
-    _refresh_all_blocks(G, B, L, m, pos, nbmin)
+    _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group)
     while n_intact > 0:
         # ---- the drive: the smallest exact margin, among candidates and watched blocks
         if has_far and P >= pmax:
-            _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
-                   nbmin, G, B)
+            _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand,
+                   ncand, pos, nbmin, G, B)
             zguard = _zguard(far_scale, L, n_intact, scaled)
             n_flush += 1
             P = 0
@@ -456,29 +521,30 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             v = m[i] - far[k]
             if v < best:
                 best = v
-        b0 = 0
+        C0 = 0
         lb0 = np.inf
-        for b in range(G * G):
-            lb = nbmin[b] - U[b]
+        for C in range(GGc):
+            lb = cmin[C] - Uc[C]
             if lb < lb0:
                 lb0 = lb
-                b0 = b
+                C0 = C
         if lb0 <= best:
-            ncand, best = _scan_block(b0, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin,
-                                      U, best, True, kfar, psy, psx, pc, P, zfrom, FY, FX)
-        for b in range(G * G):
-            if nbmin[b] - U[b] <= best:
-                ncand, best = _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
-                                          nbmin, U, best, True, kfar, psy, psx, pc, P, zfrom,
-                                          FY, FX)
+            ncand, best = _scan_group(C0, Gc, k_group, G, B, L, m, pos, cand, cy, cx, far, zs,
+                                      ncand, nbmin, Uf, Uc, cmin, best, True, kfar, psy, psx,
+                                      pc, P, zfrom, FY, FX)
+        for C in range(GGc):
+            if cmin[C] - Uc[C] <= best:
+                ncand, best = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, far,
+                                          zs, ncand, nbmin, Uf, Uc, cmin, best, True, kfar,
+                                          psy, psx, pc, P, zfrom, FY, FX)
         F += (best - E) * n_intact
         E = best
         stress[n_aval] = F / N
         start[n_aval] = n_broken
         n_fail = _collect(cand, ncand, m, far, E, failing)
         if check:
-            bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P,
-                              FY, FX)
+            bad, err = _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy, psx,
+                              pc, P, FY, FX)
             n_bad += bad
         size = 0
         steps = 0
@@ -499,8 +565,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 break
             if has_far and n_intact * endgame <= N:
                 if P > 0 or ncand > 0:
-                    _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
-                           nbmin, G, B)
+                    _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand,
+                           ncand, pos, nbmin, G, B)
                     zguard = _zguard(far_scale, L, n_intact, scaled)
                     n_flush += 1
                 n_aval, n_broken, max_err = _endgame(
@@ -511,15 +577,15 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             pre = has_far and P + n_fail - zfrom > pmax
             if pre:
                 # too many failures since the intact sums were flushed: flush them first
-                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
-                       nbmin, G, B)
+                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand,
+                       ncand, pos, nbmin, G, B)
                 zguard = _zguard(far_scale, L, n_intact, scaled)
                 n_flush += 1
                 P = 0
                 ncand = 0
                 zfrom = n_fail
             # a step too large to carry as pending: flush its far field right after it
-            big = has_far and (P + n_fail > pmax or n_fail * (ncand + G * G) > work_budget)
+            big = has_far and (P + n_fail > pmax or n_fail * (ncand + n_local) > work_budget)
             for a in range(n_fail):
                 j = failing[a]
                 q = P + a
@@ -574,15 +640,35 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                         t = wrap[yj + near_dy[k] + R] * L + wrap[xj + near_dx[k] + R]
                         mt = m[t] - c * near_w[k]
                         m[t] = mt
-                        if pos[t] < 0 and mt < nbmin[blk[t]]:
-                            nbmin[blk[t]] = mt
+                        b = blk[t]
+                        if pos[t] < 0 and mt < nbmin[b]:
+                            nbmin[b] = mt
+                            if mt - Uf[b] < cmin[group[b]]:
+                                cmin[group[b]] = mt - Uf[b]
                     E += c * kmin
                 if has_far:
                     cgrid[j] = c
                     if not big:
-                        Tj = T[blk[j]]
-                        for b in range(GG):       # a loop: no temporary array per failure
-                            U[b] += c * Tj[b]
+                        # the bound: block by block over the groups next to j's, group by
+                        # group beyond them
+                        by = yj // B
+                        bx = xj // B
+                        gjy = by // k_group
+                        gjx = bx // k_group
+                        for a in range(nnbr[gjy]):
+                            ry = nbr[gjy, a]
+                            row = dmin[by, ry] * D1
+                            for a2 in range(nnbr[gjx]):
+                                rx = nbr[gjx, a2]
+                                b = ry * G + rx
+                                u = Uf[b] + c * kbt[row + dmin[bx, rx]]
+                                Uf[b] = u
+                                C = group[b]
+                                if nbmin[b] - u < cmin[C]:
+                                    cmin[C] = nbmin[b] - u
+                        Tj = Tc[gjy * Gc + gjx]
+                        for C in range(GGc):      # a loop: no temporary array per failure
+                            Uc[C] += c * Tj[C]
                         for k in range(ncand):
                             kk = kfar[FY[cy[k] - yj + L] + FX[cx[k] - xj + L]]
                             far[k] += c * kk
@@ -590,24 +676,25 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             if has_far:          # without a far field nothing is ever pending
                 P += n_fail
             if refresh:
-                _refresh_all_blocks(G, B, L, m, pos, nbmin)
+                _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group)
             if big:
-                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, U, cand, ncand, pos,
-                       nbmin, G, B)
+                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand,
+                       ncand, pos, nbmin, G, B)
                 zguard = _zguard(far_scale, L, n_intact, scaled)
                 n_flush += 1
                 P = 0
                 zfrom = 0
                 ncand = 0
             # ---- the next step: promote what could be over threshold, then test exactly
-            for b in range(G * G):
-                if nbmin[b] - U[b] <= E:
-                    ncand, _ = _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
-                                           nbmin, U, E, False, kfar, psy, psx, pc, P, zfrom, FY, FX)
+            for C in range(GGc):
+                if cmin[C] - Uc[C] <= E:
+                    ncand, _ = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, far,
+                                           zs, ncand, nbmin, Uf, Uc, cmin, E, False, kfar, psy,
+                                           psx, pc, P, zfrom, FY, FX)
             n_fail = _collect(cand, ncand, m, far, E, failing)
             if check:
-                bad, err = _audit(L, N, th, m, E, F, pos, far, U, blk, kfar, psy, psx, pc, P,
-                                  FY, FX)
+                bad, err = _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy,
+                                  psx, pc, P, FY, FX)
                 n_bad += bad
                 max_err = max(max_err, err)
         if ended:
@@ -625,14 +712,16 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
 def default_params(L, gamma):
     """(R, B, pmax) for size L and exponent gamma: near radius, block side, flush interval.
 
-    Tuned at L = 257, 513 and 1025 for gamma from 1 to 9 (bench/README.md): R = 8 and blocks
-    of about 0.75 sqrt(L) sites a side are best or within noise of the best for every gamma.
+    Tuned at L = 257, 513 and 1025 for gamma from 1 to 9 (bench/README.md): R = 8 is best or
+    within noise of the best for every gamma. Blocks of 8 x 8 sites (fewer below L = 100), in
+    groups of about sqrt(L / 24) blocks a side (group_side), keep the bound tight near a
+    failure; one block size for every L, where one level needed blocks of 0.75 sqrt(L).
     A flush costs O(N log N) and each failure O(pending), so the flush interval grows like
     sqrt(N log N); above L = 257 a shorter one wins (the pending pass leaves the caches).
     gamma = 0 needs neither: its kernel is all uniform.
     """
     N = L * L
-    B = max(2, int(round(0.75 * math.sqrt(L))))
+    B = min(8, max(2, int(round(0.75 * math.sqrt(L)))))
     if gamma == 0.0:
         return 0, B, N
     R = min(8, (L - 1) // 2)
@@ -640,8 +729,9 @@ def default_params(L, gamma):
     return R, B, pmax
 
 
-def fast_tables(L, gamma, R, B):
-    """Everything :func:`run_fast` needs that depends on (L, gamma, R, B) only."""
+def fast_tables(L, gamma, R, B, k_group=None):
+    """Everything :func:`run_fast` needs that depends on (L, gamma, R, B) only (and the
+    group side, :func:`group_side` unless given)."""
     if not 0 <= 2 * R + 1 <= L:
         raise ValueError(f"near radius R = {R} too large for L = {L} (need 2R + 1 <= L)")
     if B < 1:
@@ -665,22 +755,73 @@ def fast_tables(L, gamma, R, B):
     near_dx = np.ascontiguousarray(dx[sel].astype(np.int64))
     near_w = np.ascontiguousarray(k[dy[sel] % L, dx[sel] % L] - kmin)
 
-    # block-to-block bound of Kfar: the nearest two sites of the blocks, on each axis
-    G = (L + B - 1) // B
-    rows = np.arange(L) // B
-    dmin = np.full((G, G), np.inf)
-    for a in range(G):
-        ya = np.flatnonzero(rows == a)
-        for b in range(G):
-            yb = np.flatnonzero(rows == b)
-            dd = np.abs(ya[:, None] - yb[None, :])
-            dmin[a, b] = np.minimum(dd, L - dd).min()
     rnext = float(r[r > R].min()) if np.any(r > R) else np.inf
-    dist = np.sqrt(dmin[:, None, :, None] ** 2 + dmin[None, :, None, :] ** 2)  # [ay,ax,by,bx]
-    with np.errstate(divide="ignore"):
-        bound = np.power(np.maximum(dist, rnext), -float(gamma)) - kmin
-    bound = np.maximum(bound, 0.0) * (1.0 + _BOUND_SLACK)
-    T = np.ascontiguousarray(bound.reshape(G * G, G * G))
-    if far_scale == 0.0:
-        T[:] = 0.0
-    return kmin, kfar, kf_hat, far_scale, near_dy, near_dx, near_w, T
+    return kmin, kfar, kf_hat, far_scale, near_dy, near_dx, near_w, _bound_tables(
+        L, gamma, kmin, rnext, B, group_side(L, B) if k_group is None else k_group,
+        far_scale == 0.0)
+
+
+def group_side(L, B):
+    """Blocks per side of a group: about sqrt(G / 3) for G blocks a side, so that a failure's
+    bound update visits about as many blocks near it, (3k)^2, as groups beyond them, (G/k)^2."""
+    G = (L + B - 1) // B
+    return max(1, int(round(math.sqrt(G / 3.0))))
+
+
+def _min_distance(parts, L):
+    """d[a, b]: the smallest distance on the ring of L sites between a site of part a and
+    one of part b, for a partition of 0..L-1 into consecutive parts (a list of ranges)."""
+    n = len(parts)
+    d = np.empty((n, n), dtype=np.int64)
+    for a in range(n):
+        ya = np.asarray(parts[a])
+        for b in range(n):
+            dd = np.abs(ya[:, None] - np.asarray(parts[b])[None, :])
+            d[a, b] = np.minimum(dd, L - dd).min()
+    return d
+
+
+def _bound_tables(L, gamma, kmin, rnext, B, k, zero):
+    """The two-level bound of a pending far field, for blocks of B x B sites in groups of
+    k x k blocks: (k, Tc, kbt, D1, dmin, nbr, nnbr).
+
+    A failure bounds its far field on each block of the 3 x 3 groups around its own by the
+    far kernel at the nearest two sites of the two blocks, kbt[dmin_y * D1 + dmin_x], and on
+    every other group by the same at the nearest sites of the two groups, Tc. dmin is the
+    blocks' smallest distance along an axis; nbr[g, :nnbr[g]] are the block rows (or
+    columns) of the groups next to group row g (itself included).
+    """
+    G = (L + B - 1) // B
+    Gc = (G + k - 1) // k
+    blocks = [range(a * B, min((a + 1) * B, L)) for a in range(G)]
+    groups = [range(a * k * B, min((a + 1) * k * B, L)) for a in range(Gc)]
+    dmin = _min_distance(blocks, L)
+    dgrp = _min_distance(groups, L)
+    ga = np.arange(Gc)
+    gd = np.abs(ga[:, None] - ga[None, :])
+    near = np.minimum(gd, Gc - gd) <= 1                  # groups next to each other
+    nbr = np.zeros((Gc, 3 * k), dtype=np.int64)
+    nnbr = np.zeros(Gc, dtype=np.int64)
+    for g in range(Gc):
+        rows = [a for a in range(G) if near[g, a // k]]
+        nnbr[g] = len(rows)
+        nbr[g, :len(rows)] = rows
+    D1 = int(max(dmin[a, b] for g in range(Gc) for a in range(G) if a // k == g
+                 for b in nbr[g, :nnbr[g]])) + 1
+
+    def bound(dy, dx):
+        dist = np.sqrt(np.asarray(dy, dtype=np.float64) ** 2 + np.asarray(dx) ** 2)
+        with np.errstate(divide="ignore"):
+            v = np.power(np.maximum(dist, rnext), -float(gamma)) - kmin
+        return np.maximum(v, 0.0) * (1.0 + _BOUND_SLACK)
+
+    d = np.arange(D1)
+    kbt = np.ascontiguousarray(bound(d[:, None], d[None, :]).reshape(D1 * D1))
+    Tc = bound(dgrp[:, None, :, None], dgrp[None, :, None, :])      # [ay, ax, by, bx]
+    Tc[near[:, None, :, None] & near[None, :, None, :]] = 0.0        # those go block by block
+    Tc = np.ascontiguousarray(Tc.reshape(Gc * Gc, Gc * Gc))
+    if zero:
+        kbt[:] = 0.0
+        Tc[:] = 0.0
+    return k, Tc, kbt, D1, dmin, nbr, nnbr
+

@@ -11,12 +11,12 @@ GAMMAS = [0.0, 0.5, 1.0, 1.5, 2.2, 3.0, 9.0, 30.0]
 
 
 def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True, endgame=fast.ENDGAME,
-              fft_model=-1):
+              fft_model=-1, k_group=None):
     R0, B0, p0 = fast.default_params(L, gamma)
     R = (R0 if R is None else R) if gamma > 0 else 0
     B = B0 if B is None else B
     pmax = p0 if pmax is None else pmax
-    kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B)
+    kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B, k_group)
     return fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
                          T, pmax, far_scale, check, endgame, fft_model)
 
@@ -54,6 +54,58 @@ def test_same_as_direct_with_frequent_flushes(L, gamma):
         _assert_audit_clean(f)
         if gamma > 0 and L >= 11:
             assert f[6][0] > 0               # flushes happened
+
+
+@pytest.mark.parametrize("gamma", [1.0, 2.2, 9.0])
+@pytest.mark.parametrize("L, B, k_group", [(15, 2, 2), (23, 2, 3), (33, 3, 2), (33, 2, 9),
+                                           (34, 3, 4)])
+def test_same_as_direct_with_groups_of_blocks(L, B, k_group, gamma):
+    """The bound two levels deep: block by block over the groups next to a failure's (here
+    3 x 3 groups of k x k blocks, the last ones narrower where k does not divide the
+    lattice), group by group beyond. With k = 9 at L = 33 there are two groups a side, so
+    that the groups next to one are all of them; the audit checks every deferred fiber's
+    exact far field against its bound after every drive and step."""
+    for seed in range(2):
+        th = sim.weibull_thresholds(L, 2.0, seed=11 * L + seed)
+        d = run_direct(kernel_table(L, gamma), th, L, False, False)
+        f = _run_fast(th, L, gamma, R=2, B=B, pmax=9, k_group=k_group)
+        _assert_same_process(f, d)
+        _assert_audit_clean(f)
+        assert f[6][0] > 0
+
+
+@pytest.mark.parametrize("gamma", [0.5, 2.2, 9.0])
+@pytest.mark.parametrize("L, B, k_group", [(23, 2, 3), (33, 3, 2), (34, 3, 4), (33, 2, 9)])
+def test_the_bound_tables_hold_for_every_pair_of_sites(L, B, k_group, gamma):
+    """Kfar between any two sites is at most the bound the tables give their blocks: kbt for
+    a block in the groups next to the source's, Tc for any other group, and Tc is zero
+    exactly where kbt applies."""
+    R = 2
+    kmin, kfar, _, _, _, _, _, T = fast.fast_tables(L, gamma, R, B, k_group)
+    k, Tc, kbt, D1, dmin, nbr, nnbr = T
+    G = (L + B - 1) // B
+    Gc = (G + k - 1) // k
+    h = L // 2 + 1
+    y = np.arange(L)
+    fold = np.minimum(y, L - y)
+    blk = y // B
+    for src in [(0, 0), (L // 2, L - 1), (B * k, 1), (L - 1, L // 3)]:
+        sy, sx = src
+        by, bx = blk[sy], blk[sx]
+        gy, gx = by // k, bx // k
+        kf = kfar.reshape(h, h)[fold[(y - sy) % L][:, None], fold[(y - sx) % L][None, :]]
+        near_rows, near_cols = set(nbr[gy, :nnbr[gy]]), set(nbr[gx, :nnbr[gx]])
+        for ty in range(L):
+            for tx in range(L):
+                rb, cb = blk[ty], blk[tx]
+                tgt = (rb // k) * Gc + cb // k
+                coarse = Tc[gy * Gc + gx, tgt]
+                if rb in near_rows and cb in near_cols:
+                    bound = kbt[dmin[by, rb] * D1 + dmin[bx, cb]]
+                    assert coarse == 0.0
+                else:
+                    bound = coarse
+                assert kf[ty, tx] <= bound
 
 
 @pytest.mark.parametrize("gamma", [1.0, 2.2, 9.0, 30.0])
