@@ -51,7 +51,7 @@ import numpy as np
 import scipy.fft
 from numba import njit, objmode
 
-from .kernels import (_intact_sum, _intact_sum_compensated, _transfer, distance_grid,
+from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer, distance_grid,
                       kernel_table, remove_failing)
 
 # simulate(method="auto") runs the fast method from this size up (bench/bench_fast.py).
@@ -79,19 +79,28 @@ _FFT_LARGE_L = 1025
 Z_REL_TARGET = 1e-12
 # Once at most N / ENDGAME fibers are intact, the rest runs by the direct method over them.
 ENDGAME = 64
+# Once at most N / LISTED fibers are intact, an exact intact sum or transfer (O(N) each, for
+# a failure deep inside a broken region) runs over a list of the intact sites, bit for bit the
+# same as over the whole lattice.
+LISTED = 4
 
 
-def _flush_py(cgrid, intact, m, zbase, kf_hat, L):
-    """Apply every pending far field (cgrid) to the margins; rebuild the far intact sums.
+def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums):
+    """Apply every pending far field (cgrid) to the margins (``margins``); rebuild the far
+    intact sums (``sums``).
 
-    Both are circular convolutions with Kfar on the L x L torus, by real FFTs.
+    Both are circular convolutions with Kfar on the L x L torus, by real FFTs. Each is left
+    out where it would change nothing: the margins with nothing pending (cgrid is zero), the
+    sums with no failure since they were last rebuilt (the same map gives the same bits).
     """
-    c_hat = scipy.fft.rfft2(cgrid.reshape(L, L), workers=1)
-    i_hat = scipy.fft.rfft2(intact.reshape(L, L).astype(np.float64), workers=1)
-    c_hat *= kf_hat
-    i_hat *= kf_hat
-    m -= scipy.fft.irfft2(c_hat, s=(L, L), workers=1).reshape(L * L)  # broken stay at +inf
-    zbase[:] = scipy.fft.irfft2(i_hat, s=(L, L), workers=1).reshape(L * L)
+    if margins:
+        c_hat = scipy.fft.rfft2(cgrid.reshape(L, L), workers=1)
+        c_hat *= kf_hat
+        m -= scipy.fft.irfft2(c_hat, s=(L, L), workers=1).reshape(L * L)  # broken stay +inf
+    if sums:
+        i_hat = scipy.fft.rfft2(intact.reshape(L, L).astype(np.float64), workers=1)
+        i_hat *= kf_hat
+        zbase[:] = scipy.fft.irfft2(i_hat, s=(L, L), workers=1).reshape(L * L)
 
 
 @njit(cache=True, nogil=True)
@@ -285,9 +294,9 @@ def _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group):
 
 @njit(cache=True)  # the object-mode block takes the GIL itself; run_fast releases it
 def _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand, ncand,
-           pos, nbmin, G, B):
+           pos, nbmin, G, B, sums):
     with objmode():
-        _flush_py(cgrid, intact, m, zbase, kf_hat, L)
+        _flush_py(cgrid, intact, m, zbase, kf_hat, L, P > 0, sums)
     for q in range(P):
         cgrid[psite[q]] = 0.0
     Uf[:] = 0.0
@@ -295,6 +304,78 @@ def _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, ca
     for k in range(ncand):
         pos[cand[k]] = -1
     _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group)
+
+
+@njit(cache=True, nogil=True)
+def _list_intact(intact, L, rowptr, cols):
+    """The intact sites row by row: the columns of row y are cols[rowptr[y]:rowptr[y + 1]].
+    Fibers only ever break, so the list stays a superset of the intact fibers."""
+    n = 0
+    for y in range(L):
+        rowptr[y] = n
+        for x in range(L):
+            if intact[y * L + x]:
+                cols[n] = x
+                n += 1
+    rowptr[L] = n
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _relist(intact, L, n_intact, rowptr, cols, n_listed):
+    """The list of intact sites: built the first time (n_listed < 0), rebuilt once it holds
+    more than twice as many as there are (so O(N log N) over a realization).
+    Returns (cols, length)."""
+    if 0 <= n_listed <= 2 * n_intact:
+        return cols, n_listed
+    if cols.shape[0] < n_intact:
+        cols = np.empty(n_intact, dtype=np.int32)
+    return cols, _list_intact(intact, L, rowptr, cols)
+
+
+@njit(cache=True, nogil=True)
+def _intact_sum_listed(ktab, intact, L, yj, xj, rowptr, cols, acc):
+    """kernels._intact_sum over the listed sites: bit for bit the same sum, since each term
+    goes to the same lane in the same order and a broken fiber's term is +0.0 (a + 0.0 = a
+    for the non-negative partial sums here), in O(listed) instead of O(N)."""
+    off = L - xj
+    L8 = L - L % _LANES
+    total = 0.0
+    for y in range(L):
+        t0 = rowptr[y]
+        t1 = rowptr[y + 1]
+        if t0 == t1:
+            continue
+        dy = y - yj
+        if dy < 0:
+            dy += L
+        acc[:] = 0.0
+        base = y * L
+        for t in range(t0, t1):
+            x = cols[t]
+            if intact[base + x]:
+                if x < L8:
+                    acc[x % _LANES] += ktab[dy, off + x]
+                else:
+                    acc[_LANES] += ktab[dy, off + x]
+        total += (((acc[0] + acc[1]) + (acc[2] + acc[3])) +
+                  ((acc[4] + acc[5]) + (acc[6] + acc[7]))) + acc[8]
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _transfer_listed(ktab, m, L, yj, xj, c, rowptr, cols):
+    """kernels._transfer over the listed sites (the others are broken, at +inf either way):
+    the same operation on every fiber, so the same bits."""
+    off = L - xj
+    for y in range(L):
+        dy = y - yj
+        if dy < 0:
+            dy += L
+        base = y * L
+        for t in range(rowptr[y], rowptr[y + 1]):
+            x = cols[t]
+            m[base + x] -= c * ktab[dy, off + x]
 
 
 @njit(cache=True, nogil=True)
@@ -422,7 +503,7 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
 
 @njit(cache=True, nogil=True)
 def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T, pmax,
-             far_scale, check, endgame=ENDGAME, fft_model=-1):
+             far_scale, check, endgame=ENDGAME, fft_model=-1, listed=LISTED):
     """Simulate one realization to global failure by the fast method (see the module doc).
 
     Same returns as :func:`sim.kernels.run_direct`, and a tuple of counters: (flushes,
@@ -433,7 +514,9 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     ``check`` also audits, after every drive and step, every deferred fiber exactly
     (O(N * pending)): for tests. ``fft_model`` picks the bound of the FFT's error behind the
     exact fallback of the intact sums: -1 by size (the scaled one above L = 1025), 0 the
-    constant one, 1 the scaled one (so that tests run it on small lattices).
+    constant one, 1 the scaled one (so that tests run it on small lattices). ``listed``:
+    from how few intact fibers on (N / listed) the exact sums and transfers run over a list of
+    the intact sites (the same bits either way: 1 always, a huge value never).
     """
     N = L * L
     G = (L + B - 1) // B
@@ -503,13 +586,19 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     max_zerr = 0.0
     n_xfer = 0
     ended = False
+    zstale = False   # whether failures happened since zbase was last rebuilt
+    rowptr = np.zeros(L + 1, dtype=np.int64)   # a list of (at least) the intact sites,
+    cols = np.empty(0, dtype=np.int32)         # for the exact O(N) sums and transfers
+    n_listed = -1                              # (built when first needed)
+    acc = np.zeros(_LANES + 1, dtype=np.float64)
     kfar_max = kfar.max()
     _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group)
     while n_intact > 0:
         # ---- the drive: the smallest exact margin, among candidates and watched blocks
         if has_far and P >= pmax:
-            _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand,
-                   ncand, pos, nbmin, G, B)
+            _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
+                   cand, ncand, pos, nbmin, G, B, zstale)
+            zstale = False
             zguard = _zguard(far_scale, L, n_intact, scaled)
             n_flush += 1
             P = 0
@@ -561,12 +650,13 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 order[n_broken] = j
                 n_broken += 1
             n_intact -= n_fail
+            zstale = True          # zbase does not know this step's failures
             if n_intact == 0:
                 break
             if has_far and n_intact * endgame <= N:
-                if P > 0 or ncand > 0:
-                    _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand,
-                           ncand, pos, nbmin, G, B)
+                if P > 0 or ncand > 0:      # the endgame has no use for zbase
+                    _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
+                           cand, ncand, pos, nbmin, G, B, False)
                     zguard = _zguard(far_scale, L, n_intact, scaled)
                     n_flush += 1
                 n_aval, n_broken, max_err = _endgame(
@@ -577,8 +667,9 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             pre = has_far and P + n_fail - zfrom > pmax
             if pre:
                 # too many failures since the intact sums were flushed: flush them first
-                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand,
-                       ncand, pos, nbmin, G, B)
+                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
+                       cand, ncand, pos, nbmin, G, B, zstale)
+                zstale = False
                 zguard = _zguard(far_scale, L, n_intact, scaled)
                 n_flush += 1
                 P = 0
@@ -613,7 +704,11 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                         zstep = _kfar_sum(kfar, L, psy, psx, P, P + n_fail, yj, xj, FY, FX)
                         z += zbase[j] - (zsf[a] + zstep)
                     if z < zguard:
-                        z = _intact_sum(ktab, intact, L, yj, xj)
+                        if n_intact * listed <= N:
+                            cols, n_listed = _relist(intact, L, n_intact, rowptr, cols, n_listed)
+                            z = _intact_sum_listed(ktab, intact, L, yj, xj, rowptr, cols, acc)
+                        else:
+                            z = _intact_sum(ktab, intact, L, yj, xj)
                         n_exact += 1
                 if check:
                     zx = _intact_sum_compensated(ktab, intact, L, yj, xj)
@@ -630,7 +725,11 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                     # Z_j is below a single far kernel value (j has almost no intact
                     # neighbour): c_j is so large that the FFT's rounding, relative to
                     # c_j * max Kfar, would swamp the load it moves. Transfer it exactly.
-                    _transfer(ktab, m, L, yj, xj, c)
+                    if n_intact * listed <= N:
+                        cols, n_listed = _relist(intact, L, n_intact, rowptr, cols, n_listed)
+                        _transfer_listed(ktab, m, L, yj, xj, c, rowptr, cols)
+                    else:
+                        _transfer(ktab, m, L, yj, xj, c)
                     c = 0.0
                     pc[P + a] = 0.0      # stays listed: the intact sums still subtract it
                     n_xfer += 1
@@ -678,8 +777,9 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             if refresh:
                 _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group)
             if big:
-                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand,
-                       ncand, pos, nbmin, G, B)
+                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
+                       cand, ncand, pos, nbmin, G, B, zstale)
+                zstale = False
                 zguard = _zguard(far_scale, L, n_intact, scaled)
                 n_flush += 1
                 P = 0

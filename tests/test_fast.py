@@ -5,20 +5,21 @@ import pytest
 import reference
 import sim
 from sim import fast
+from sim import kernels
 from sim.kernels import kernel_table, run_direct
 
 GAMMAS = [0.0, 0.5, 1.0, 1.5, 2.2, 3.0, 9.0, 30.0]
 
 
 def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True, endgame=fast.ENDGAME,
-              fft_model=-1, k_group=None):
+              fft_model=-1, k_group=None, listed=fast.LISTED):
     R0, B0, p0 = fast.default_params(L, gamma)
     R = (R0 if R is None else R) if gamma > 0 else 0
     B = B0 if B is None else B
     pmax = p0 if pmax is None else pmax
     kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B, k_group)
     return fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
-                         T, pmax, far_scale, check, endgame, fft_model)
+                         T, pmax, far_scale, check, endgame, fft_model, listed)
 
 
 def _assert_same_process(f, d):
@@ -129,6 +130,43 @@ def test_the_bound_of_large_lattices_on_small_ones(L, gamma):
     assert scaled[6][1] <= constant[6][1]
     if L == 33 and gamma >= 9:
         assert scaled[6][1] > 0              # and the exact fallback runs under it
+
+
+@pytest.mark.parametrize("L", [13, 33, 64])
+def test_listed_sums_and_transfers_are_the_dense_ones_bit_for_bit(L):
+    """The exact intact sum and transfer over a list of the intact sites (built while more
+    fibers were intact: the list is a superset) give the very bits of the O(N) ones."""
+    rng = np.random.default_rng(L)
+    ktab = kernel_table(L, 9.0)
+    earlier = rng.random(L * L) < 0.3
+    intact = (earlier & (rng.random(L * L) < 0.5)).astype(np.uint8)
+    rowptr = np.zeros(L + 1, dtype=np.int64)
+    cols = np.empty(L * L, dtype=np.int32)
+    n = fast._list_intact(earlier.astype(np.uint8), L, rowptr, cols)
+    assert n == earlier.sum() and rowptr[-1] == n
+    acc = np.zeros(9)
+    for j in rng.choice(L * L, 6, replace=False):
+        yj, xj = divmod(int(j), L)
+        dense = kernels._intact_sum(ktab, intact, L, yj, xj)
+        assert fast._intact_sum_listed(ktab, intact, L, yj, xj, rowptr, cols, acc) == dense
+        m = np.where(intact == 1, rng.random(L * L), np.inf)
+        a, b = m.copy(), m.copy()
+        kernels._transfer(ktab, a, L, yj, xj, 1e7)
+        fast._transfer_listed(ktab, b, L, yj, xj, 1e7, rowptr, cols)
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("L, gamma", [(33, 9.0), (45, 9.0), (45, 30.0)])
+def test_the_listed_path_changes_no_bit(L, gamma):
+    """Failures deep inside broken regions: the exact sums and transfers over the list of
+    intact sites (listed=1: always) or over the whole lattice (never) give the same bits."""
+    th = sim.weibull_thresholds(L, 2.0, seed=3)
+    a = _run_fast(th, L, gamma, R=2, B=3, pmax=9, check=False, listed=1)
+    b = _run_fast(th, L, gamma, R=2, B=3, pmax=9, check=False, listed=10 ** 9)
+    for x, y in zip(a[:5], b[:5]):
+        np.testing.assert_array_equal(x, y)
+    assert a[6][:3] == b[6][:3]
+    assert a[6][1] > 0 and a[6][2] > 0       # exact sums and transfers ran
 
 
 def test_the_scaled_guard_follows_the_intact_fraction():
