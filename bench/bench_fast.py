@@ -20,7 +20,9 @@
 today's) on the same thresholds in the same run, and checks that the two give the same
 sequence: the speed-up of a change, measured against its baseline on one machine at one time.
 ``--fft-error L ...`` measures the FFT convolution's error against exact sums at random sites
-(the constant behind the fast method's guard of the intact sums, sim/fast.py).
+(the constant behind the fast method's guard of the intact sums, sim/fast.py). ``--check-L
+513 --check-seeds 3 --L`` checks the avalanche sequences against the direct method at L = 513
+for every ``--gamma`` on three seeds (about 15 minutes).
 """
 import argparse
 import importlib.util
@@ -220,6 +222,26 @@ def agreement(args):
           f"{differ}; KS two-sample p = {ks.pvalue:.3f}\n")
 
 
+def check_large(args):
+    """The same avalanche sequence as the direct method at a larger L, every gamma, several
+    seeds (a realization of the direct method costs about a minute at L = 513)."""
+    L = args.check_L
+    print(f"## same sequence as the direct method at L = {L}: {args.check_seeds} seeds per "
+          "gamma\n")
+    print("| L | gamma | seeds | sequences that differ | sigma_c largest relative difference |")
+    print("|---:|---:|---:|---:|---:|")
+    for gamma in args.gamma:
+        table = kernel_table(L, gamma)
+        differ, rel = 0, 0.0
+        for seed in range(args.check_seeds):
+            th = sim.weibull_thresholds(L, 2.0, seed=seed)
+            f, d = run_fast(th, L, gamma), run_direct(table, th, L, False, False)
+            differ += not same(f, d)
+            rel = max(rel, abs(f[2][-1] - d[2][-1]) / d[2][-1])
+        print(f"| {L} | {gamma:g} | {args.check_seeds} | {differ} | {rel:.1e} |", flush=True)
+    print()
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--L", type=int, nargs="*", default=[65, 129, 257])
@@ -238,6 +260,10 @@ def main(argv=None):
     p.add_argument("--fft-error", type=int, nargs="*", default=[], metavar="L",
                    help="measure the FFT convolution's error at these sizes")
     p.add_argument("--fft-sites", type=int, default=15, help="sites per map of --fft-error")
+    p.add_argument("--check-L", type=int, default=0, metavar="L",
+                   help="also check the sequences against the direct method at this L, for "
+                        "every --gamma, on --check-seeds seeds")
+    p.add_argument("--check-seeds", type=int, default=3)
     args = p.parse_args(argv)
 
     th = sim.weibull_thresholds(9, 2.0, 0)      # compile or load the caches outside timings
@@ -248,6 +274,8 @@ def main(argv=None):
         fft_error(args)
     if args.L:
         speed(args)
+    if args.check_L:
+        check_large(args)
     if not args.no_memory:
         memory(args)
     if not args.no_agreement:

@@ -33,8 +33,9 @@ j. Whenever that could have cost more than 1e-12 relative (the result is small a
 flushed sum), Z_j is recomputed exactly in O(N), as the direct method does. A failure whose
 Z_j is below a single far kernel value (no intact fiber near it) would put a huge c_j into
 the FFT, whose rounding is relative to its largest input: it is transferred exactly instead.
-Once few fibers are left (at most N / ENDGAME), the rest runs by the direct method over the
-list of intact fibers, O(intact) per failure.
+Both exact operations run over a list of the intact sites once at most N / LISTED are left,
+with the same bits as over the whole lattice. Once few fibers are left (at most N / ENDGAME),
+the rest runs by the direct method over the list of intact fibers, O(intact) per failure.
 
 Given the same thresholds, the process is the direct method's: same avalanches, same broken
 maps; the loads differ only in rounding (the order of additions, and the FFT's error of about
@@ -234,6 +235,15 @@ def _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, Ub, lim
 
 
 @njit(cache=True, nogil=True)
+def _group_open(cmin_C, uc, limit, uf_top):
+    """Whether a block of the group could hold a fiber with m_i - U_b <= limit. cmin_C is
+    at most min of nbmin - Uf over the group, rounded once, and the blocks' test rounds
+    nbmin - (Uf + uc) instead: the difference is below 1.5 ulp of the largest of |limit|,
+    Uf and uc, so the group is opened within 1e-15 of them."""
+    return cmin_C - uc <= limit + 1e-15 * (abs(limit) + uf_top + uc)
+
+
+@njit(cache=True, nogil=True)
 def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, Uf, Uc, cmin,
                 limit, drive, kfar, psy, psx, pc, P, zfrom, FY, FX):
     """Scan every block of group C whose bound could reach ``limit`` (see _scan_block); with
@@ -254,7 +264,7 @@ def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, 
                 if v < lfirst:
                     lfirst = v
                     first = b
-        if first >= 0 and lfirst - uc <= limit:
+        if first >= 0 and nbmin[first] - (Uf[first] + uc) <= limit:
             ncand, limit = _scan_block(first, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
                                        nbmin, Uf[first] + uc, limit, True, kfar, psy, psx, pc,
                                        P, zfrom, FY, FX)
@@ -262,12 +272,11 @@ def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, 
     for by in range(r0, r1):
         for bx in range(c0, c1):
             b = by * G + bx
-            v = nbmin[b] - Uf[b]
-            if v - uc <= limit:
+            if nbmin[b] - (Uf[b] + uc) <= limit:   # rounded as _scan_block's m_i - Ub
                 ncand, limit = _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
                                            nbmin, Uf[b] + uc, limit, drive, kfar, psy, psx,
                                            pc, P, zfrom, FY, FX)
-                v = nbmin[b] - Uf[b]
+            v = nbmin[b] - Uf[b]
             if v < low:
                 low = v
     cmin[C] = low
@@ -587,6 +596,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     n_xfer = 0
     ended = False
     zstale = False   # whether failures happened since zbase was last rebuilt
+    uf_top = 0.0     # the largest Uf since the last flush
     rowptr = np.zeros(L + 1, dtype=np.int64)   # a list of (at least) the intact sites,
     cols = np.empty(0, dtype=np.int32)         # for the exact O(N) sums and transfers
     n_listed = -1                              # (built when first needed)
@@ -599,6 +609,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
                    cand, ncand, pos, nbmin, G, B, zstale)
             zstale = False
+            uf_top = 0.0
             zguard = _zguard(far_scale, L, n_intact, scaled)
             n_flush += 1
             P = 0
@@ -617,12 +628,12 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             if lb < lb0:
                 lb0 = lb
                 C0 = C
-        if lb0 <= best:
+        if _group_open(cmin[C0], Uc[C0], best, uf_top):
             ncand, best = _scan_group(C0, Gc, k_group, G, B, L, m, pos, cand, cy, cx, far, zs,
                                       ncand, nbmin, Uf, Uc, cmin, best, True, kfar, psy, psx,
                                       pc, P, zfrom, FY, FX)
         for C in range(GGc):
-            if cmin[C] - Uc[C] <= best:
+            if _group_open(cmin[C], Uc[C], best, uf_top):
                 ncand, best = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, far,
                                           zs, ncand, nbmin, Uf, Uc, cmin, best, True, kfar,
                                           psy, psx, pc, P, zfrom, FY, FX)
@@ -670,6 +681,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
                        cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
+                uf_top = 0.0
                 zguard = _zguard(far_scale, L, n_intact, scaled)
                 n_flush += 1
                 P = 0
@@ -754,14 +766,15 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                         bx = xj // B
                         gjy = by // k_group
                         gjx = bx // k_group
-                        for a in range(nnbr[gjy]):
-                            ry = nbr[gjy, a]
+                        for iy in range(nnbr[gjy]):
+                            ry = nbr[gjy, iy]
                             row = dmin[by, ry] * D1
-                            for a2 in range(nnbr[gjx]):
-                                rx = nbr[gjx, a2]
+                            for ix in range(nnbr[gjx]):
+                                rx = nbr[gjx, ix]
                                 b = ry * G + rx
                                 u = Uf[b] + c * kbt[row + dmin[bx, rx]]
                                 Uf[b] = u
+                                uf_top = max(uf_top, u)
                                 C = group[b]
                                 if nbmin[b] - u < cmin[C]:
                                     cmin[C] = nbmin[b] - u
@@ -780,6 +793,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
                        cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
+                uf_top = 0.0
                 zguard = _zguard(far_scale, L, n_intact, scaled)
                 n_flush += 1
                 P = 0
@@ -787,7 +801,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 ncand = 0
             # ---- the next step: promote what could be over threshold, then test exactly
             for C in range(GGc):
-                if cmin[C] - Uc[C] <= E:
+                if _group_open(cmin[C], Uc[C], E, uf_top):
                     ncand, _ = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, far,
                                            zs, ncand, nbmin, Uf, Uc, cmin, E, False, kfar, psy,
                                            psx, pc, P, zfrom, FY, FX)

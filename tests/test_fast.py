@@ -132,6 +132,23 @@ def test_the_bound_of_large_lattices_on_small_ones(L, gamma):
         assert scaled[6][1] > 0              # and the exact fallback runs under it
 
 
+def test_a_group_opens_whenever_one_of_its_blocks_would():
+    """A group keeps min of nbmin - Uf (rounded once) and its test subtracts Uc; a block's
+    test rounds nbmin - (Uf + Uc), as the fibers' test does. Wherever the block's test
+    passes, at its very edge, the group's must too, whatever the rounding of the two."""
+    rng = np.random.default_rng(0)
+    n = rng.uniform(0.1, 2.0, 20000)
+    f = n * 10.0 ** rng.uniform(-17, 0, n.size)
+    u = n * 10.0 ** rng.uniform(-17, 0, n.size)
+    limit = n - (f + u)                      # the block's test passes, just
+    for a, b, c, lim in zip(n, f, u, limit):
+        assert fast._group_open(a - b, c, lim, b)
+    # the case that a test of the group as fl(fl(n - f) - u) <= limit misses
+    n1, e = 1.0, np.nextafter(1.0, 0.0)
+    assert (n1 - 0.5e-16) - 0.5e-16 > e and n1 - (0.5e-16 + 0.5e-16) <= e
+    assert fast._group_open(n1 - 0.5e-16, 0.5e-16, e, 0.5e-16)
+
+
 @pytest.mark.parametrize("L", [13, 33, 64])
 def test_listed_sums_and_transfers_are_the_dense_ones_bit_for_bit(L):
     """The exact intact sum and transfer over a list of the intact sites (built while more
