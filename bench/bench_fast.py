@@ -22,7 +22,7 @@ sequence: the speed-up of a change, measured against its baseline on one machine
 ``--fft-error L ...`` measures the FFT convolution's error against exact sums at random sites
 (the constant behind the fast method's guard of the intact sums, sim/fast.py). ``--check-L
 513 --check-seeds 3 --L`` checks the avalanche sequences against the direct method at L = 513
-for every ``--gamma`` on three seeds (about 15 minutes).
+for every ``--gamma`` on three seeds (15 to 25 minutes).
 """
 import argparse
 import importlib.util

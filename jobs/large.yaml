@@ -1,11 +1,12 @@
 # Beyond the paper: L up to 2049, where the crossover in gamma can be located more precisely
 # than the paper could ("limited precision of calculations" at L <= 257). Every size here
 # runs the fast method (method: auto takes it from L = 65 up; see bench/README.md). One core
-# of a 2-core Intel Xeon takes about 37 s for a realization at L = 1025 and about 10 minutes
-# at L = 2049 (gamma = 2.2), so the 2049 row alone is about 9 core-hours: a cluster's job
-# (`fbm-campaign plan jobs/large.yaml` for the estimate; its cost model runs low at 2049).
-# L = 4097 is not here: by the measured factor of about 17 per doubling from 1025 to 2049 a
-# realization there would take about 3 hours (bench/README.md).
+# of a 2-core Intel Xeon takes about 22 s for a realization at L = 1025 and 3 to 11 minutes
+# at L = 2049 (about 5 at gamma = 2.2, 11 at gamma = 9), so the 2049 row alone is about
+# 5 core-hours: a cluster's job (`fbm-campaign plan jobs/large.yaml` for the estimate; its
+# cost model is about right at 2049 and high at 1025).
+# L = 4097 is not here: a realization there took 66 minutes at gamma = 2.2 and 2.8 GiB
+# (bench/README.md), so a row of 4 realizations at 14 gammas is a few core-days.
 #
 #   sbatch jobs/slurm.sbatch jobs/large.yaml
 name: large
