@@ -561,10 +561,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     Uc = np.zeros(GGc, dtype=np.float64)     # the bound of groups from the other failures
     cmin = np.empty(GGc, dtype=np.float64)   # group C: at most min of nbmin - Uf over it
     nbmin = np.empty(G * G, dtype=np.float64)
-    n_local = 0                              # blocks a failure's bound update visits
-    for a in range(Gc):
-        n_local = max(n_local, nnbr[a])
-    n_local = n_local * n_local + GGc
+    n_local = nnbr.max() ** 2 + GGc          # blocks and groups a failure's bound visits
     wrap = np.empty(L + 2 * R, dtype=np.int64)
     for k in range(L + 2 * R):
         wrap[k] = (k - R) % L
