@@ -148,38 +148,110 @@ def _kfar_sum(kfar, L, psy, psx, q0, q1, yj, xj, FY, FX):
 
 
 @njit(cache=True, nogil=True)
-def _add_candidate(i, cand, cy, cx, pos, far, zs, ncand, kfar, L, psy, psx, pc, P, zfrom,
-                   FY, FX):
-    """Watch fiber i exactly: its pending far field, and (for its intact sum, should it fail)
-    the far kernel of the failures since the last flush, both in one pass, in pending order.
-    Beside cand[k], by the same slot k: the candidate's row cy[k] and column cx[k], its far
-    field far[k] and its zs[k], so that the passes over the candidates read them in order."""
+def _watch(i, L, m, cand, cy, cx, cm, pos, k):
+    """Make fiber i candidate k, its far field to be filled in by _fill_far. Beside cand[k],
+    by the same slot k: the candidate's row cy[k], column cx[k] and margin cm[k] (= m[i],
+    kept so while it is a candidate), its far field far[k] and its zs[k], so that the passes
+    over the candidates read them in order, not m at random."""
     yi = i // L
-    xi = i - yi * L
-    pos[i] = ncand
-    cand[ncand] = i
-    cy[ncand] = yi
-    cx[ncand] = xi
-    f = 0.0
-    for q in range(zfrom):
-        f += pc[q] * kfar[FY[psy[q] - yi + L] + FX[psx[q] - xi + L]]
-    z = 0.0
-    for q in range(zfrom, P):
-        k = kfar[FY[psy[q] - yi + L] + FX[psx[q] - xi + L]]
-        f += pc[q] * k
-        z += k
-    far[ncand] = f
-    zs[ncand] = z
-    return ncand + 1
+    pos[i] = k
+    cand[k] = i
+    cy[k] = yi
+    cx[k] = i - yi * L
+    cm[k] = m[i]
 
 
 @njit(cache=True, nogil=True)
-def _remove_candidate(i, cand, cy, cx, far, zs, pos, ncand):
+def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, FX):
+    """Add to candidates k0 ... k1 - 1 the far fields of pending failures q0 ... q1 - 1, and
+    to their zs (for their intact sums, should they fail) the far kernel of those since the
+    last flush (q >= zfrom). Each candidate takes the failures in pending order: the same
+    bits whether it was watched from the first failure or from the last. Four candidates
+    per pass over the failures, so that four sums advance at once."""
+    qz = max(q0, min(q1, zfrom))
+    k = k0
+    while k + 4 <= k1:
+        y0 = L - cy[k]
+        y1 = L - cy[k + 1]
+        y2 = L - cy[k + 2]
+        y3 = L - cy[k + 3]
+        x0 = L - cx[k]
+        x1 = L - cx[k + 1]
+        x2 = L - cx[k + 2]
+        x3 = L - cx[k + 3]
+        f0 = far[k]
+        f1 = far[k + 1]
+        f2 = far[k + 2]
+        f3 = far[k + 3]
+        for q in range(q0, qz):
+            y = psy[q]
+            x = psx[q]
+            c = pc[q]
+            f0 += c * kfar[FY[y + y0] + FX[x + x0]]
+            f1 += c * kfar[FY[y + y1] + FX[x + x1]]
+            f2 += c * kfar[FY[y + y2] + FX[x + x2]]
+            f3 += c * kfar[FY[y + y3] + FX[x + x3]]
+        z0 = zs[k]
+        z1 = zs[k + 1]
+        z2 = zs[k + 2]
+        z3 = zs[k + 3]
+        for q in range(qz, q1):
+            y = psy[q]
+            x = psx[q]
+            c = pc[q]
+            v0 = kfar[FY[y + y0] + FX[x + x0]]
+            v1 = kfar[FY[y + y1] + FX[x + x1]]
+            v2 = kfar[FY[y + y2] + FX[x + x2]]
+            v3 = kfar[FY[y + y3] + FX[x + x3]]
+            f0 += c * v0
+            f1 += c * v1
+            f2 += c * v2
+            f3 += c * v3
+            z0 += v0
+            z1 += v1
+            z2 += v2
+            z3 += v3
+        far[k] = f0
+        far[k + 1] = f1
+        far[k + 2] = f2
+        far[k + 3] = f3
+        zs[k] = z0
+        zs[k + 1] = z1
+        zs[k + 2] = z2
+        zs[k + 3] = z3
+        k += 4
+    for k in range(k, k1):
+        y = L - cy[k]
+        x = L - cx[k]
+        f = far[k]
+        z = zs[k]
+        for q in range(q0, qz):
+            f += pc[q] * kfar[FY[psy[q] + y] + FX[psx[q] + x]]
+        for q in range(qz, q1):
+            v = kfar[FY[psy[q] + y] + FX[psx[q] + x]]
+            f += pc[q] * v
+            z += v
+        far[k] = f
+        zs[k] = z
+
+
+@njit(cache=True, nogil=True)
+def _fill_far(cy, cx, far, zs, k0, k1, kfar, L, psy, psx, pc, P, zfrom, FY, FX):
+    """Watch candidates k0 ... k1 - 1 exactly: their pending far field and zs (_add_far)."""
+    for k in range(k0, k1):
+        far[k] = 0.0
+        zs[k] = 0.0
+    _add_far(cy, cx, far, zs, k0, k1, 0, P, zfrom, kfar, L, psy, psx, pc, FY, FX)
+
+
+@njit(cache=True, nogil=True)
+def _remove_candidate(i, cand, cy, cx, cm, far, zs, pos, ncand):
     k = pos[i]
     last = cand[ncand - 1]
     cand[k] = last
     cy[k] = cy[ncand - 1]
     cx[k] = cx[ncand - 1]
+    cm[k] = cm[ncand - 1]
     far[k] = far[ncand - 1]
     zs[k] = zs[ncand - 1]
     pos[last] = k
@@ -188,7 +260,7 @@ def _remove_candidate(i, cand, cy, cx, far, zs, pos, ncand):
 
 
 @njit(cache=True, nogil=True)
-def _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, Ub, limit, drive,
+def _scan_block(b, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand, nbmin, Ub, limit, drive,
                 kfar, psy, psx, pc, P, zfrom, FY, FX):
     """Make a candidate of every intact non-candidate of block b with m_i - Ub <= limit.
 
@@ -213,9 +285,13 @@ def _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, Ub, lim
         if first < 0:
             nbmin[b] = np.inf
             return ncand, limit
-        ncand = _add_candidate(first, cand, cy, cx, pos, far, zs, ncand, kfar, L, psy, psx,
-                               pc, P, zfrom, FY, FX)
+        _watch(first, L, m, cand, cy, cx, cm, pos, ncand)
+        _fill_far(cy, cx, far, zs, ncand, ncand + 1, kfar, L, psy, psx, pc, P, zfrom, FY, FX)
+        ncand += 1
         limit = min(limit, mfirst - far[ncand - 1])
+    # every fiber that could beat the limit: with ``drive`` one at a time, as each may lower
+    # the limit; else all in one pass over the pending failures
+    k0 = ncand
     nb = np.inf
     for y in range(y0, y1):
         for x in range(x0, x1):
@@ -224,12 +300,16 @@ def _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, Ub, lim
             if mi == np.inf or pos[i] >= 0:
                 continue
             if mi - Ub <= limit:
-                ncand = _add_candidate(i, cand, cy, cx, pos, far, zs, ncand, kfar, L, psy,
-                                       psx, pc, P, zfrom, FY, FX)
+                _watch(i, L, m, cand, cy, cx, cm, pos, ncand)
+                ncand += 1
                 if drive:
+                    _fill_far(cy, cx, far, zs, ncand - 1, ncand, kfar, L, psy, psx, pc, P,
+                              zfrom, FY, FX)
                     limit = min(limit, mi - far[ncand - 1])
             elif mi < nb:
                 nb = mi
+    if not drive:
+        _fill_far(cy, cx, far, zs, k0, ncand, kfar, L, psy, psx, pc, P, zfrom, FY, FX)
     nbmin[b] = nb
     return ncand, limit
 
@@ -244,7 +324,7 @@ def _group_open(cmin_C, uc, limit, uf_top):
 
 
 @njit(cache=True, nogil=True)
-def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, Uf, Uc, cmin,
+def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand, nbmin, Uf, Uc, cmin,
                 limit, drive, kfar, psy, psx, pc, P, zfrom, FY, FX):
     """Scan every block of group C whose bound could reach ``limit`` (see _scan_block); with
     ``drive``, the block with the smallest bound first. Sets cmin[C] exactly.
@@ -265,7 +345,7 @@ def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, 
                     lfirst = v
                     first = b
         if first >= 0 and nbmin[first] - (Uf[first] + uc) <= limit:
-            ncand, limit = _scan_block(first, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
+            ncand, limit = _scan_block(first, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand,
                                        nbmin, Uf[first] + uc, limit, True, kfar, psy, psx, pc,
                                        P, zfrom, FY, FX)
     low = np.inf
@@ -273,7 +353,7 @@ def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, far, zs, ncand, nbmin, 
         for bx in range(c0, c1):
             b = by * G + bx
             if nbmin[b] - (Uf[b] + uc) <= limit:   # rounded as _scan_block's m_i - Ub
-                ncand, limit = _scan_block(b, G, B, L, m, pos, cand, cy, cx, far, zs, ncand,
+                ncand, limit = _scan_block(b, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand,
                                            nbmin, Uf[b] + uc, limit, drive, kfar, psy, psx,
                                            pc, P, zfrom, FY, FX)
             v = nbmin[b] - Uf[b]
@@ -388,26 +468,30 @@ def _transfer_listed(ktab, m, L, yj, xj, c, rowptr, cols):
 
 
 @njit(cache=True, nogil=True)
-def _collect(cand, ncand, m, far, E, out):
+def _collect(cand, ncand, cm, far, E, out):
     """The candidates over their threshold (m_i - far_i <= E), in site order."""
     n = 0
     for k in range(ncand):
-        i = cand[k]
-        if m[i] - far[k] <= E:
-            out[n] = i
+        if cm[k] - far[k] <= E:
+            out[n] = cand[k]
             n += 1
     out[:n] = np.sort(out[:n])
     return n
 
 
 @njit(cache=True, nogil=True)
-def _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy, psx, pc, P, FY, FX):
+def _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy, psx, pc, P, FY, FX,
+           cand, ncand, cm):
     """Assertion mode: every deferred fiber checked exactly. Returns (violations, load error).
 
     A violation is a non-candidate whose exact pending far field exceeds its block's bound, or
-    that is over its threshold; the load error is |sum of intact loads - F| / F.
+    that is over its threshold, or a candidate whose kept margin is not its margin; the load
+    error is |sum of intact loads - F| / F.
     """
     bad = 0
+    for k in range(ncand):
+        if cm[k] != m[cand[k]]:
+            bad += 1
     total = 0.0
     for i in range(N):
         if m[i] == np.inf:
@@ -426,6 +510,82 @@ def _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy, psx, pc, 
 
 
 @njit(cache=True, nogil=True)
+def _endgame_sums(kfold, FY, FX, L, ay, ax, n_alive, fy, fx, n_fail, z):
+    """z[a] = the intact sum of failing fiber a at (fy[a], fx[a]): the kernel to every alive
+    fiber, added in the alive fibers' (site) order, four failing fibers per pass."""
+    a = 0
+    while a + 4 <= n_fail:
+        y0 = L - fy[a]
+        y1 = L - fy[a + 1]
+        y2 = L - fy[a + 2]
+        y3 = L - fy[a + 3]
+        x0 = L - fx[a]
+        x1 = L - fx[a + 1]
+        x2 = L - fx[a + 2]
+        x3 = L - fx[a + 3]
+        z0 = 0.0
+        z1 = 0.0
+        z2 = 0.0
+        z3 = 0.0
+        for t in range(n_alive):
+            y = ay[t]
+            x = ax[t]
+            z0 += kfold[FY[y + y0] + FX[x + x0]]
+            z1 += kfold[FY[y + y1] + FX[x + x1]]
+            z2 += kfold[FY[y + y2] + FX[x + x2]]
+            z3 += kfold[FY[y + y3] + FX[x + x3]]
+        z[a] = z0
+        z[a + 1] = z1
+        z[a + 2] = z2
+        z[a + 3] = z3
+        a += 4
+    for a in range(a, n_fail):
+        yy = L - fy[a]
+        xx = L - fx[a]
+        s = 0.0
+        for t in range(n_alive):
+            s += kfold[FY[ay[t] + yy] + FX[ax[t] + xx]]
+        z[a] = s
+
+
+@njit(cache=True, nogil=True)
+def _endgame_transfers(kfold, FY, FX, L, ay, ax, ma, n_alive, fy, fx, c, n_fail):
+    """ma[t] -= c[a] * K(a, t) for every failing fiber a and alive fiber t, each ma[t] taking
+    the failing fibers in their order (as one transfer after the other would), four per
+    pass."""
+    a = 0
+    while a + 4 <= n_fail:
+        y0 = L - fy[a]
+        y1 = L - fy[a + 1]
+        y2 = L - fy[a + 2]
+        y3 = L - fy[a + 3]
+        x0 = L - fx[a]
+        x1 = L - fx[a + 1]
+        x2 = L - fx[a + 2]
+        x3 = L - fx[a + 3]
+        c0 = c[a]
+        c1 = c[a + 1]
+        c2 = c[a + 2]
+        c3 = c[a + 3]
+        for t in range(n_alive):
+            y = ay[t]
+            x = ax[t]
+            mt = ma[t]
+            mt -= c0 * kfold[FY[y + y0] + FX[x + x0]]
+            mt -= c1 * kfold[FY[y + y1] + FX[x + x1]]
+            mt -= c2 * kfold[FY[y + y2] + FX[x + x2]]
+            mt -= c3 * kfold[FY[y + y3] + FX[x + x3]]
+            ma[t] = mt
+        a += 4
+    for a in range(a, n_fail):
+        yy = L - fy[a]
+        xx = L - fx[a]
+        ca = c[a]
+        for t in range(n_alive):
+            ma[t] -= ca * kfold[FY[ay[t] + yy] + FX[ax[t] + xx]]
+
+
+@njit(cache=True, nogil=True)
 def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, order, sizes,
              lifetimes, stress, start, n_aval, size, steps, check, max_err):
     """Finish the realization by the direct method over the list of intact fibers.
@@ -433,44 +593,45 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
     Entered in the middle of a step (its failures removed, their loads known) once few fibers
     are left, with every far field applied (the loads are th - m + E): from here each failure
     costs O(intact), and the intact sums, tiny for fibers deep in broken regions, are summed
-    afresh from the intact fibers. Returns (n_aval, n_broken, max_err).
+    afresh from the intact fibers. The kernel is read from its folded quarter (the values of
+    ktab, in a table 8 times smaller) and the alive fibers' margins from a list of their own
+    (ma); every sum and every margin takes the same terms in the same order as the direct
+    method's loops over the list, so the bits are the same. Returns (n_aval, n_broken,
+    max_err).
     """
     N = L * L
+    h = L // 2 + 1
+    kfold = np.empty(h * h, dtype=np.float64)   # K at (|dy|, |dx|) folded: ktab's values
+    for dy in range(h):
+        for dx in range(h):
+            kfold[dy * h + dx] = ktab[dy, dx]
+    FY, FX = fold_tables(L)
     alive = np.flatnonzero(intact)
     n_alive = alive.shape[0]
     ay = alive // L
     ax = alive - ay * L
+    ma = np.empty(n_alive, dtype=np.float64)
+    for t in range(n_alive):
+        ma[t] = m[alive[t]]
     pcs = np.empty(n_fail, dtype=np.float64)
+    fy = np.empty(n_fail, dtype=np.int64)
+    fx = np.empty(n_fail, dtype=np.int64)
     while True:
         for a in range(n_fail):
-            j = failing[a]
-            yj = j // L
-            off = L - (j - yj * L)
-            z = 0.0
-            for t in range(n_alive):
-                dy = ay[t] - yj
-                if dy < 0:
-                    dy += L
-                z += ktab[dy, off + ax[t]]
-            pcs[a] = loads[a] / z
+            fy[a] = failing[a] // L
+            fx[a] = failing[a] - fy[a] * L
+        _endgame_sums(kfold, FY, FX, L, ay, ax, n_alive, fy, fx, n_fail, pcs)
         for a in range(n_fail):
-            j = failing[a]
-            yj = j // L
-            off = L - (j - yj * L)
-            c = pcs[a]
-            for t in range(n_alive):
-                dy = ay[t] - yj
-                if dy < 0:
-                    dy += L
-                m[alive[t]] -= c * ktab[dy, off + ax[t]]
+            pcs[a] = loads[a] / pcs[a]
+        _endgame_transfers(kfold, FY, FX, L, ay, ax, ma, n_alive, fy, fx, pcs, n_fail)
         if check:
             total = 0.0
             for t in range(n_alive):
-                total += th[alive[t]] - m[alive[t]] + E
+                total += th[alive[t]] - ma[t] + E
             max_err = max(max_err, abs(total - F) / F)
         n_fail = 0
         for t in range(n_alive):
-            if m[alive[t]] <= E:
+            if ma[t] <= E:
                 failing[n_fail] = alive[t]
                 n_fail += 1
         if n_fail == 0:
@@ -479,13 +640,13 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
             n_aval += 1
             best = np.inf
             for t in range(n_alive):
-                best = min(best, m[alive[t]])
+                best = min(best, ma[t])
             F += (best - E) * n_alive
             E = best
             stress[n_aval] = F / N
             start[n_aval] = n_broken
             for t in range(n_alive):
-                if m[alive[t]] <= E:
+                if ma[t] <= E:
                     failing[n_fail] = alive[t]
                     n_fail += 1
             size = 0
@@ -494,6 +655,11 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
         size += n_fail
         if pcs.shape[0] < n_fail:
             pcs = np.empty(n_fail, dtype=np.float64)
+            fy = np.empty(n_fail, dtype=np.int64)
+            fx = np.empty(n_fail, dtype=np.int64)
+        for t in range(n_alive):          # the failing fibers' margins, for their loads
+            if ma[t] <= E:
+                m[alive[t]] = ma[t]
         n_broken = remove_failing(failing, n_fail, th, m, E, intact, order, n_broken, loads)
         k = 0
         for t in range(n_alive):
@@ -501,6 +667,7 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
                 alive[k] = alive[t]
                 ay[k] = ay[t]
                 ax[k] = ax[t]
+                ma[k] = ma[t]
                 k += 1
         n_alive = k
         if n_alive == 0:
@@ -548,6 +715,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     zsf = np.zeros(N, dtype=np.float64)   # zs of this step's failures
     cy = np.empty(N, dtype=np.int32)      # the candidates' rows and columns
     cx = np.empty(N, dtype=np.int32)
+    cm = np.empty(N, dtype=np.float64)    # the candidates' margins: cm[k] = m[cand[k]]
     FY, FX = fold_tables(L)
     blk = np.empty(N, dtype=np.int64)
     for y in range(L):
@@ -565,6 +733,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     wrap = np.empty(L + 2 * R, dtype=np.int64)
     for k in range(L + 2 * R):
         wrap[k] = (k - R) % L
+    near_off = near_dy * L + near_dx   # a near site of a fiber R or more from every edge
     failing = np.empty(N, dtype=np.int64)
     loads = np.empty(N, dtype=np.float64)
     order = np.empty(N, dtype=np.int64)
@@ -614,8 +783,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             ncand = 0
         best = np.inf
         for k in range(ncand):
-            i = cand[k]
-            v = m[i] - far[k]
+            v = cm[k] - far[k]
             if v < best:
                 best = v
         C0 = 0
@@ -626,22 +794,22 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 lb0 = lb
                 C0 = C
         if _group_open(cmin[C0], Uc[C0], best, uf_top):
-            ncand, best = _scan_group(C0, Gc, k_group, G, B, L, m, pos, cand, cy, cx, far, zs,
+            ncand, best = _scan_group(C0, Gc, k_group, G, B, L, m, pos, cand, cy, cx, cm, far, zs,
                                       ncand, nbmin, Uf, Uc, cmin, best, True, kfar, psy, psx,
                                       pc, P, zfrom, FY, FX)
         for C in range(GGc):
             if _group_open(cmin[C], Uc[C], best, uf_top):
-                ncand, best = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, far,
-                                          zs, ncand, nbmin, Uf, Uc, cmin, best, True, kfar,
-                                          psy, psx, pc, P, zfrom, FY, FX)
+                ncand, best = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, cm,
+                                          far, zs, ncand, nbmin, Uf, Uc, cmin, best, True,
+                                          kfar, psy, psx, pc, P, zfrom, FY, FX)
         F += (best - E) * n_intact
         E = best
         stress[n_aval] = F / N
         start[n_aval] = n_broken
-        n_fail = _collect(cand, ncand, m, far, E, failing)
+        n_fail = _collect(cand, ncand, cm, far, E, failing)
         if check:
             bad, err = _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy, psx,
-                              pc, P, FY, FX)
+                              pc, P, FY, FX, cand, ncand, cm)
             n_bad += bad
         size = 0
         steps = 0
@@ -654,7 +822,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 zsf[a] = zs[pos[j]]
                 m[j] = np.inf
                 intact[j] = 0
-                ncand = _remove_candidate(j, cand, cy, cx, far, zs, pos, ncand)
+                ncand = _remove_candidate(j, cand, cy, cx, cm, far, zs, pos, ncand)
                 order[n_broken] = j
                 n_broken += 1
             n_intact -= n_fail
@@ -698,8 +866,12 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 yj = psy[P + a]
                 xj = psx[P + a]
                 zn = 0.0
+                inner = R <= yj < L - R and R <= xj < L - R
                 for k in range(nn):
-                    t = wrap[yj + near_dy[k] + R] * L + wrap[xj + near_dx[k] + R]
+                    if inner:
+                        t = j + near_off[k]
+                    else:
+                        t = wrap[yj + near_dy[k] + R] * L + wrap[xj + near_dx[k] + R]
                     if intact[t]:
                         zn += near_w[k]
                 z = kmin * n_intact + zn
@@ -744,12 +916,18 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                     n_xfer += 1
                     refresh = True
                 else:
+                    inner = R <= yj < L - R and R <= xj < L - R
                     for k in range(nn):
-                        t = wrap[yj + near_dy[k] + R] * L + wrap[xj + near_dx[k] + R]
+                        if inner:
+                            t = j + near_off[k]
+                        else:
+                            t = wrap[yj + near_dy[k] + R] * L + wrap[xj + near_dx[k] + R]
                         mt = m[t] - c * near_w[k]
                         m[t] = mt
                         b = blk[t]
-                        if pos[t] < 0 and mt < nbmin[b]:
+                        if pos[t] >= 0:
+                            cm[pos[t]] = mt
+                        elif mt < nbmin[b]:
                             nbmin[b] = mt
                             if mt - Uf[b] < cmin[group[b]]:
                                 cmin[group[b]] = mt - Uf[b]
@@ -778,14 +956,17 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                         Tj = Tc[gjy * Gc + gjx]
                         for C in range(GGc):      # a loop: no temporary array per failure
                             Uc[C] += c * Tj[C]
-                        for k in range(ncand):
-                            kk = kfar[FY[cy[k] - yj + L] + FX[cx[k] - xj + L]]
-                            far[k] += c * kk
-                            zs[k] += kk
+            if has_far and not big:
+                # the step's far fields to every candidate (pc[q] = 0 for a load transferred
+                # exactly, but its kernel still counts in zs: its site is no longer intact)
+                _add_far(cy, cx, far, zs, 0, ncand, P, P + n_fail, P, kfar, L, psy, psx, pc,
+                         FY, FX)
             if has_far:          # without a far field nothing is ever pending
                 P += n_fail
             if refresh:
                 _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group)
+                for k in range(ncand):
+                    cm[k] = m[cand[k]]
             if big:
                 _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
                        cand, ncand, pos, nbmin, G, B, zstale)
@@ -799,13 +980,13 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             # ---- the next step: promote what could be over threshold, then test exactly
             for C in range(GGc):
                 if _group_open(cmin[C], Uc[C], E, uf_top):
-                    ncand, _ = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, far,
-                                           zs, ncand, nbmin, Uf, Uc, cmin, E, False, kfar, psy,
-                                           psx, pc, P, zfrom, FY, FX)
-            n_fail = _collect(cand, ncand, m, far, E, failing)
+                    ncand, _ = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, cm,
+                                           far, zs, ncand, nbmin, Uf, Uc, cmin, E, False, kfar,
+                                           psy, psx, pc, P, zfrom, FY, FX)
+            n_fail = _collect(cand, ncand, cm, far, E, failing)
             if check:
                 bad, err = _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy,
-                                  psx, pc, P, FY, FX)
+                                  psx, pc, P, FY, FX, cand, ncand, cm)
                 n_bad += bad
                 max_err = max(max_err, err)
         if ended:

@@ -173,6 +173,68 @@ def test_listed_sums_and_transfers_are_the_dense_ones_bit_for_bit(L):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("L", [17, 32])
+def test_the_far_fields_of_candidates_four_at_a_time_are_one_at_a_time_bit_for_bit(L):
+    """_add_far (four candidates per pass) against each candidate's sums taken one failure at
+    a time in pending order, for every count of candidates (the remainder path) and with the
+    failures since the flush (zfrom) below, inside and above the range added."""
+    rng = np.random.default_rng(L)
+    R, B, _ = fast.default_params(L, 2.2)
+    kfar = fast.fast_tables(L, 2.2, R, B)[1]
+    FY, FX = fast.fold_tables(L)
+    P = 40
+    psy, psx = rng.integers(0, L, P), rng.integers(0, L, P)
+    pc = rng.random(P) * 10.0 ** rng.integers(-3, 4, P)
+    pc[5] = 0.0                                 # a load transferred exactly
+    for n in range(10):
+        cy = rng.integers(0, L, n).astype(np.int32)
+        cx = rng.integers(0, L, n).astype(np.int32)
+        for q0, q1, zfrom in [(0, P, 0), (0, P, 17), (3, 30, 31), (12, 25, 5), (0, 0, 0)]:
+            far0, zs0 = rng.random(n), rng.random(n)
+            far, zs = far0.copy(), zs0.copy()
+            fast._add_far(cy, cx, far, zs, 0, n, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, FX)
+            for k in range(n):
+                f, z = far0[k], zs0[k]
+                for q in range(q0, q1):
+                    v = kfar[FY[psy[q] - cy[k] + L] + FX[psx[q] - cx[k] + L]]
+                    f += pc[q] * v
+                    if q >= zfrom:
+                        z += v
+                assert far[k] == f and zs[k] == z
+
+
+@pytest.mark.parametrize("L", [16, 17])
+def test_the_endgame_sums_and_transfers_are_the_direct_loops_bit_for_bit(L):
+    """The endgame reads the kernel from its folded quarter and takes four failing fibers per
+    pass: the same bits as the direct method's loops over ktab, one failing fiber after the
+    other, for every count of failing fibers (the remainder path)."""
+    rng = np.random.default_rng(L)
+    ktab = kernel_table(L, 2.2)
+    h = L // 2 + 1
+    kfold = np.ascontiguousarray(ktab[:h, :h]).reshape(h * h)
+    FY, FX = fast.fold_tables(L)
+    alive = np.flatnonzero(rng.random(L * L) < 0.4)
+    ay, ax = alive // L, alive % L
+    for n in range(10):
+        failing = rng.choice(L * L, n, replace=False)
+        fy, fx = failing // L, failing % L
+        z = np.empty(n)
+        fast._endgame_sums(kfold, FY, FX, L, ay, ax, alive.size, fy, fx, n, z)
+        c = rng.random(n) * 10.0 ** rng.integers(-3, 4, n)
+        ma0 = rng.random(alive.size)
+        ma = ma0.copy()
+        fast._endgame_transfers(kfold, FY, FX, L, ay, ax, ma, alive.size, fy, fx, c, n)
+        ref = ma0.copy()
+        for a in range(n):
+            s = 0.0
+            for t in range(alive.size):
+                s += ktab[(ay[t] - fy[a]) % L, L - fx[a] + ax[t]]
+            assert z[a] == s
+            for t in range(alive.size):
+                ref[t] -= c[a] * ktab[(ay[t] - fy[a]) % L, L - fx[a] + ax[t]]
+        np.testing.assert_array_equal(ma, ref)
+
+
 @pytest.mark.parametrize("L, gamma", [(33, 9.0), (45, 9.0), (45, 30.0)])
 def test_the_listed_path_changes_no_bit(L, gamma):
     """Failures deep inside broken regions: the exact sums and transfers over the list of
