@@ -130,6 +130,12 @@ def fold_tables(L):
 
 
 @njit(cache=True, nogil=True)
+def _unsigned(a):
+    """The same non-negative int64 values, seen as uint64 (the same memory)."""
+    return a.view(np.uint64)
+
+
+@njit(cache=True, nogil=True)
 def _far_at(kfar, L, psy, psx, pc, q0, q1, yi, xi, FY, FX):
     """sum over pending q in [q0, q1) of pc[q] * Kfar(r_{q,i}), in pending order."""
     s = 0.0
@@ -167,18 +173,21 @@ def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, 
     to their zs (for their intact sums, should they fail) the far kernel of those since the
     last flush (q >= zfrom). Each candidate takes the failures in pending order: the same
     bits whether it was watched from the first failure or from the last. Four candidates
-    per pass over the failures, so that four sums advance at once."""
+    per pass over the failures, so that four sums advance at once.
+
+    psy, psx, FY and FX come as unsigned views (_unsigned): every index is then unsigned,
+    and numba leaves out the test for a negative one."""
     qz = max(q0, min(q1, zfrom))
     k = k0
     while k + 4 <= k1:
-        y0 = L - cy[k]
-        y1 = L - cy[k + 1]
-        y2 = L - cy[k + 2]
-        y3 = L - cy[k + 3]
-        x0 = L - cx[k]
-        x1 = L - cx[k + 1]
-        x2 = L - cx[k + 2]
-        x3 = L - cx[k + 3]
+        y0 = np.uint64(L - cy[k])
+        y1 = np.uint64(L - cy[k + 1])
+        y2 = np.uint64(L - cy[k + 2])
+        y3 = np.uint64(L - cy[k + 3])
+        x0 = np.uint64(L - cx[k])
+        x1 = np.uint64(L - cx[k + 1])
+        x2 = np.uint64(L - cx[k + 2])
+        x3 = np.uint64(L - cx[k + 3])
         f0 = far[k]
         f1 = far[k + 1]
         f2 = far[k + 2]
@@ -221,8 +230,8 @@ def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, 
         zs[k + 3] = z3
         k += 4
     for k in range(k, k1):
-        y = L - cy[k]
-        x = L - cx[k]
+        y = np.uint64(L - cy[k])
+        x = np.uint64(L - cx[k])
         f = far[k]
         z = zs[k]
         for q in range(q0, qz):
@@ -512,17 +521,18 @@ def _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy, psx, pc, 
 @njit(cache=True, nogil=True)
 def _endgame_sums(kfold, FY, FX, L, ay, ax, n_alive, fy, fx, n_fail, z):
     """z[a] = the intact sum of failing fiber a at (fy[a], fx[a]): the kernel to every alive
-    fiber, added in the alive fibers' (site) order, four failing fibers per pass."""
+    fiber, added in the alive fibers' (site) order, four failing fibers per pass. ay, ax, FY
+    and FX unsigned (_unsigned), as in _add_far."""
     a = 0
     while a + 4 <= n_fail:
-        y0 = L - fy[a]
-        y1 = L - fy[a + 1]
-        y2 = L - fy[a + 2]
-        y3 = L - fy[a + 3]
-        x0 = L - fx[a]
-        x1 = L - fx[a + 1]
-        x2 = L - fx[a + 2]
-        x3 = L - fx[a + 3]
+        y0 = np.uint64(L - fy[a])
+        y1 = np.uint64(L - fy[a + 1])
+        y2 = np.uint64(L - fy[a + 2])
+        y3 = np.uint64(L - fy[a + 3])
+        x0 = np.uint64(L - fx[a])
+        x1 = np.uint64(L - fx[a + 1])
+        x2 = np.uint64(L - fx[a + 2])
+        x3 = np.uint64(L - fx[a + 3])
         z0 = 0.0
         z1 = 0.0
         z2 = 0.0
@@ -540,8 +550,8 @@ def _endgame_sums(kfold, FY, FX, L, ay, ax, n_alive, fy, fx, n_fail, z):
         z[a + 3] = z3
         a += 4
     for a in range(a, n_fail):
-        yy = L - fy[a]
-        xx = L - fx[a]
+        yy = np.uint64(L - fy[a])
+        xx = np.uint64(L - fx[a])
         s = 0.0
         for t in range(n_alive):
             s += kfold[FY[ay[t] + yy] + FX[ax[t] + xx]]
@@ -555,14 +565,14 @@ def _endgame_transfers(kfold, FY, FX, L, ay, ax, ma, n_alive, fy, fx, c, n_fail)
     pass."""
     a = 0
     while a + 4 <= n_fail:
-        y0 = L - fy[a]
-        y1 = L - fy[a + 1]
-        y2 = L - fy[a + 2]
-        y3 = L - fy[a + 3]
-        x0 = L - fx[a]
-        x1 = L - fx[a + 1]
-        x2 = L - fx[a + 2]
-        x3 = L - fx[a + 3]
+        y0 = np.uint64(L - fy[a])
+        y1 = np.uint64(L - fy[a + 1])
+        y2 = np.uint64(L - fy[a + 2])
+        y3 = np.uint64(L - fy[a + 3])
+        x0 = np.uint64(L - fx[a])
+        x1 = np.uint64(L - fx[a + 1])
+        x2 = np.uint64(L - fx[a + 2])
+        x3 = np.uint64(L - fx[a + 3])
         c0 = c[a]
         c1 = c[a + 1]
         c2 = c[a + 2]
@@ -578,8 +588,8 @@ def _endgame_transfers(kfold, FY, FX, L, ay, ax, ma, n_alive, fy, fx, c, n_fail)
             ma[t] = mt
         a += 4
     for a in range(a, n_fail):
-        yy = L - fy[a]
-        xx = L - fx[a]
+        yy = np.uint64(L - fy[a])
+        xx = np.uint64(L - fx[a])
         ca = c[a]
         for t in range(n_alive):
             ma[t] -= ca * kfold[FY[ay[t] + yy] + FX[ax[t] + xx]]
@@ -606,10 +616,11 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
         for dx in range(h):
             kfold[dy * h + dx] = ktab[dy, dx]
     FY, FX = fold_tables(L)
+    FY, FX = _unsigned(FY), _unsigned(FX)
     alive = np.flatnonzero(intact)
     n_alive = alive.shape[0]
-    ay = alive // L
-    ax = alive - ay * L
+    ay = _unsigned(alive // L)
+    ax = _unsigned(alive % L)
     ma = np.empty(n_alive, dtype=np.float64)
     for t in range(n_alive):
         ma[t] = m[alive[t]]
@@ -717,6 +728,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     cx = np.empty(N, dtype=np.int32)
     cm = np.empty(N, dtype=np.float64)    # the candidates' margins: cm[k] = m[cand[k]]
     FY, FX = fold_tables(L)
+    FYu, FXu, psyu, psxu = _unsigned(FY), _unsigned(FX), _unsigned(psy), _unsigned(psx)
     blk = np.empty(N, dtype=np.int64)
     for y in range(L):
         for x in range(L):
@@ -795,13 +807,13 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 C0 = C
         if _group_open(cmin[C0], Uc[C0], best, uf_top):
             ncand, best = _scan_group(C0, Gc, k_group, G, B, L, m, pos, cand, cy, cx, cm, far, zs,
-                                      ncand, nbmin, Uf, Uc, cmin, best, True, kfar, psy, psx,
-                                      pc, P, zfrom, FY, FX)
+                                      ncand, nbmin, Uf, Uc, cmin, best, True, kfar, psyu,
+                                      psxu, pc, P, zfrom, FYu, FXu)
         for C in range(GGc):
             if _group_open(cmin[C], Uc[C], best, uf_top):
                 ncand, best = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, cm,
                                           far, zs, ncand, nbmin, Uf, Uc, cmin, best, True,
-                                          kfar, psy, psx, pc, P, zfrom, FY, FX)
+                                          kfar, psyu, psxu, pc, P, zfrom, FYu, FXu)
         F += (best - E) * n_intact
         E = best
         stress[n_aval] = F / N
@@ -959,8 +971,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             if has_far and not big:
                 # the step's far fields to every candidate (pc[q] = 0 for a load transferred
                 # exactly, but its kernel still counts in zs: its site is no longer intact)
-                _add_far(cy, cx, far, zs, 0, ncand, P, P + n_fail, P, kfar, L, psy, psx, pc,
-                         FY, FX)
+                _add_far(cy, cx, far, zs, 0, ncand, P, P + n_fail, P, kfar, L, psyu, psxu, pc,
+                         FYu, FXu)
             if has_far:          # without a far field nothing is ever pending
                 P += n_fail
             if refresh:
@@ -982,7 +994,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 if _group_open(cmin[C], Uc[C], E, uf_top):
                     ncand, _ = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, cm,
                                            far, zs, ncand, nbmin, Uf, Uc, cmin, E, False, kfar,
-                                           psy, psx, pc, P, zfrom, FY, FX)
+                                           psyu, psxu, pc, P, zfrom, FYu, FXu)
             n_fail = _collect(cand, ncand, cm, far, E, failing)
             if check:
                 bad, err = _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy,

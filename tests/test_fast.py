@@ -186,13 +186,15 @@ def test_the_far_fields_of_candidates_four_at_a_time_are_one_at_a_time_bit_for_b
     psy, psx = rng.integers(0, L, P), rng.integers(0, L, P)
     pc = rng.random(P) * 10.0 ** rng.integers(-3, 4, P)
     pc[5] = 0.0                                 # a load transferred exactly
+    unsigned = psy.astype(np.uint64), psx.astype(np.uint64)
+    fold = FY.astype(np.uint64), FX.astype(np.uint64)
     for n in range(10):
         cy = rng.integers(0, L, n).astype(np.int32)
         cx = rng.integers(0, L, n).astype(np.int32)
         for q0, q1, zfrom in [(0, P, 0), (0, P, 17), (3, 30, 31), (12, 25, 5), (0, 0, 0)]:
             far0, zs0 = rng.random(n), rng.random(n)
             far, zs = far0.copy(), zs0.copy()
-            fast._add_far(cy, cx, far, zs, 0, n, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, FX)
+            fast._add_far(cy, cx, far, zs, 0, n, q0, q1, zfrom, kfar, L, *unsigned, pc, *fold)
             for k in range(n):
                 f, z = far0[k], zs0[k]
                 for q in range(q0, q1):
@@ -215,15 +217,16 @@ def test_the_endgame_sums_and_transfers_are_the_direct_loops_bit_for_bit(L):
     FY, FX = fast.fold_tables(L)
     alive = np.flatnonzero(rng.random(L * L) < 0.4)
     ay, ax = alive // L, alive % L
+    FYu, FXu, ayu, axu = (a.astype(np.uint64) for a in (FY, FX, ay, ax))
     for n in range(10):
         failing = rng.choice(L * L, n, replace=False)
         fy, fx = failing // L, failing % L
         z = np.empty(n)
-        fast._endgame_sums(kfold, FY, FX, L, ay, ax, alive.size, fy, fx, n, z)
+        fast._endgame_sums(kfold, FYu, FXu, L, ayu, axu, alive.size, fy, fx, n, z)
         c = rng.random(n) * 10.0 ** rng.integers(-3, 4, n)
         ma0 = rng.random(alive.size)
         ma = ma0.copy()
-        fast._endgame_transfers(kfold, FY, FX, L, ay, ax, ma, alive.size, fy, fx, c, n)
+        fast._endgame_transfers(kfold, FYu, FXu, L, ayu, axu, ma, alive.size, fy, fx, c, n)
         ref = ma0.copy()
         for a in range(n):
             s = 0.0
