@@ -35,7 +35,13 @@ Z_j is below a single far kernel value (no intact fiber near it) would put a hug
 the FFT, whose rounding is relative to its largest input: it is transferred exactly instead.
 Both exact operations run over a list of the intact sites once at most N / LISTED are left,
 with the same bits as over the whole lattice. Once few fibers are left (at most N / ENDGAME),
-the rest runs by the direct method over the list of intact fibers, O(intact) per failure.
+the rest runs by the direct method over the list of intact fibers, O(intact) per failure
+(the same terms in the same order, read from a folded table 8 times smaller than ktab).
+
+The innermost passes (a candidate's far field over the pending failures, a step's far fields
+to the candidates, the endgame's sums and transfers) advance four independent sums at a time
+and index with unsigned integers: each sum still takes its terms in its own order, so these
+are the bits of one sum at a time; tests hold them to that, bit for bit.
 
 Given the same thresholds, the process is the direct method's: same avalanches, same broken
 maps; the loads differ only in rounding (the order of additions, and the FFT's error of about
@@ -250,7 +256,8 @@ def _fill_far(cy, cx, far, zs, k0, k1, kfar, L, psy, psx, pc, P, zfrom, FY, FX):
     for k in range(k0, k1):
         far[k] = 0.0
         zs[k] = 0.0
-    _add_far(cy, cx, far, zs, k0, k1, 0, P, zfrom, kfar, L, psy, psx, pc, FY, FX)
+    if P > 0:
+        _add_far(cy, cx, far, zs, k0, k1, 0, P, zfrom, kfar, L, psy, psx, pc, FY, FX)
 
 
 @njit(cache=True, nogil=True)
