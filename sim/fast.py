@@ -36,7 +36,8 @@ the FFT, whose rounding is relative to its largest input: it is transferred exac
 Both exact operations run over a list of the intact sites once at most N / LISTED are left,
 with the same bits as over the whole lattice. Once few fibers are left (at most N / ENDGAME),
 the rest runs by the direct method over the list of intact fibers, O(intact) per failure
-(the same terms in the same order, read from a folded table 8 times smaller than ktab).
+(one failing fiber's terms after the other's, in site order, read from a folded table 8
+times smaller than ktab).
 
 The innermost passes (a candidate's far field over the pending failures, a step's far fields
 to the candidates, the endgame's sums and transfers) advance four independent sums at a time
@@ -612,9 +613,10 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
     costs O(intact), and the intact sums, tiny for fibers deep in broken regions, are summed
     afresh from the intact fibers. The kernel is read from its folded quarter (the values of
     ktab, in a table 8 times smaller) and the alive fibers' margins from a list of their own
-    (ma); every sum and every margin takes the same terms in the same order as the direct
-    method's loops over the list, so the bits are the same. Returns (n_aval, n_broken,
-    max_err).
+    (ma); every sum and every margin takes the same terms in the same order as plain loops
+    over the list, one failing fiber after the other, would. Only the failing fibers'
+    margins are written back to m (for their loads): m is stale for the alive ones.
+    Returns (n_aval, n_broken, max_err).
     """
     N = L * L
     h = L // 2 + 1

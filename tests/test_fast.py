@@ -194,8 +194,10 @@ def test_the_far_fields_of_candidates_four_at_a_time_are_one_at_a_time_bit_for_b
         for q0, q1, zfrom in [(0, P, 0), (0, P, 17), (3, 30, 31), (12, 25, 5), (0, 0, 0)]:
             far0, zs0 = rng.random(n), rng.random(n)
             far, zs = far0.copy(), zs0.copy()
-            fast._add_far(cy, cx, far, zs, 0, n, q0, q1, zfrom, kfar, L, *unsigned, pc, *fold)
-            for k in range(n):
+            k0 = min(2, n)                      # the slots before k0 are left alone
+            fast._add_far(cy, cx, far, zs, k0, n, q0, q1, zfrom, kfar, L, *unsigned, pc, *fold)
+            assert np.array_equal(far[:k0], far0[:k0]) and np.array_equal(zs[:k0], zs0[:k0])
+            for k in range(k0, n):
                 f, z = far0[k], zs0[k]
                 for q in range(q0, q1):
                     v = kfar[FY[psy[q] - cy[k] + L] + FX[psx[q] - cx[k] + L]]
@@ -206,10 +208,10 @@ def test_the_far_fields_of_candidates_four_at_a_time_are_one_at_a_time_bit_for_b
 
 
 @pytest.mark.parametrize("L", [16, 17])
-def test_the_endgame_sums_and_transfers_are_the_direct_loops_bit_for_bit(L):
+def test_the_endgame_sums_and_transfers_are_the_plain_loops_bit_for_bit(L):
     """The endgame reads the kernel from its folded quarter and takes four failing fibers per
-    pass: the same bits as the direct method's loops over ktab, one failing fiber after the
-    other, for every count of failing fibers (the remainder path)."""
+    pass: the same bits as plain loops over ktab, one failing fiber after the other, for
+    every count of failing fibers (the remainder path)."""
     rng = np.random.default_rng(L)
     ktab = kernel_table(L, 2.2)
     h = L // 2 + 1
