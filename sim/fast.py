@@ -175,6 +175,15 @@ def _watch(i, L, m, cand, cy, cx, cm, pos, k):
 
 
 @njit(cache=True, nogil=True)
+def _offsets4(L, ys, xs, i):
+    """L - ys[i + j] and L - xs[i + j] for j = 0 ... 3, unsigned: the offsets that the passes
+    of four sums at a time add to a row or column to index FY and FX."""
+    return (np.uint64(L - ys[i]), np.uint64(L - ys[i + 1]), np.uint64(L - ys[i + 2]),
+            np.uint64(L - ys[i + 3]), np.uint64(L - xs[i]), np.uint64(L - xs[i + 1]),
+            np.uint64(L - xs[i + 2]), np.uint64(L - xs[i + 3]))
+
+
+@njit(cache=True, nogil=True)
 def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, FX):
     """Add to candidates k0 ... k1 - 1 the far fields of pending failures q0 ... q1 - 1, and
     to their zs (for their intact sums, should they fail) the far kernel of those since the
@@ -187,14 +196,7 @@ def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, 
     qz = max(q0, min(q1, zfrom))
     k = k0
     while k + 4 <= k1:
-        y0 = np.uint64(L - cy[k])
-        y1 = np.uint64(L - cy[k + 1])
-        y2 = np.uint64(L - cy[k + 2])
-        y3 = np.uint64(L - cy[k + 3])
-        x0 = np.uint64(L - cx[k])
-        x1 = np.uint64(L - cx[k + 1])
-        x2 = np.uint64(L - cx[k + 2])
-        x3 = np.uint64(L - cx[k + 3])
+        y0, y1, y2, y3, x0, x1, x2, x3 = _offsets4(L, cy, cx, k)
         f0 = far[k]
         f1 = far[k + 1]
         f2 = far[k + 2]
@@ -533,14 +535,7 @@ def _endgame_sums(kfold, FY, FX, L, ay, ax, n_alive, fy, fx, n_fail, z):
     and FX unsigned (_unsigned), as in _add_far."""
     a = 0
     while a + 4 <= n_fail:
-        y0 = np.uint64(L - fy[a])
-        y1 = np.uint64(L - fy[a + 1])
-        y2 = np.uint64(L - fy[a + 2])
-        y3 = np.uint64(L - fy[a + 3])
-        x0 = np.uint64(L - fx[a])
-        x1 = np.uint64(L - fx[a + 1])
-        x2 = np.uint64(L - fx[a + 2])
-        x3 = np.uint64(L - fx[a + 3])
+        y0, y1, y2, y3, x0, x1, x2, x3 = _offsets4(L, fy, fx, a)
         z0 = 0.0
         z1 = 0.0
         z2 = 0.0
@@ -573,14 +568,7 @@ def _endgame_transfers(kfold, FY, FX, L, ay, ax, ma, n_alive, fy, fx, c, n_fail)
     pass."""
     a = 0
     while a + 4 <= n_fail:
-        y0 = np.uint64(L - fy[a])
-        y1 = np.uint64(L - fy[a + 1])
-        y2 = np.uint64(L - fy[a + 2])
-        y3 = np.uint64(L - fy[a + 3])
-        x0 = np.uint64(L - fx[a])
-        x1 = np.uint64(L - fx[a + 1])
-        x2 = np.uint64(L - fx[a + 2])
-        x3 = np.uint64(L - fx[a + 3])
+        y0, y1, y2, y3, x0, x1, x2, x3 = _offsets4(L, fy, fx, a)
         c0 = c[a]
         c1 = c[a + 1]
         c2 = c[a + 2]
