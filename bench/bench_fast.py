@@ -19,13 +19,15 @@
 ``--against REV`` times the fast method of git revision REV (its sim/fast.py, loaded beside
 today's) on the same thresholds in the same run, and checks that the two give the same
 sequence: the speed-up of a change, measured against its baseline on one machine at one time.
-``--fft-error L ...`` measures the FFT convolution's error against exact sums at random sites
-(the constant behind the fast method's guard of the intact sums, sim/fast.py). ``--check-L
+``--fft-error L ...`` measures the flush's error against exact sums at random sites, by the
+route the fast method takes at each L (the constants behind its guard of the intact sums, and
+the pending far field's error beside that of two real transforms; sim/fast.py). ``--check-L
 513 --check-seeds 3 --L`` checks the avalanche sequences against the direct method at L = 513
 for every ``--gamma`` on three seeds (15 to 25 minutes).
 """
 import argparse
 import importlib.util
+import math
 import os
 import statistics
 import subprocess
@@ -138,34 +140,62 @@ def speed(args):
 
 
 def fft_error(args):
-    """max over random sites of |FFT convolution - exact sum| / far_scale, for the intact map
-    convolution the fast method's intact sums rest on (sim/fast.py: _FFT_REL_ERR)."""
-    import scipy.fft
-    print("## FFT error: |FFT - exact| / far_scale at random sites of random intact maps (f "
-          "intact: 0.9, 0.5, 0.05, 0.005)\n")
-    print("| L | gamma | sites | largest | median | largest / sqrt(f) | bound used |")
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+    """The flush's error against exact sums at random sites of random maps, by the route the
+    fast method takes at each L (sim.fast._flush_py: two real transforms up to L = 1025, one
+    complex one above): for the intact sums, max |FFT - exact| / far_scale (the constants
+    behind the guard of the intact sums, _FFT_REL_ERR and _FFT_REL_ERR_LARGE); for the
+    margins, the pending far field's error against its largest value at the sites, by this
+    route and by two real transforms side by side."""
+    print("## FFT error: the flush against exact sums at random sites of random maps (f "
+          "intact: 0.9, 0.5, 0.05, 0.005; pending loads U(0, 1) on 7208 broken sites, or on "
+          "all of them if fewer)\n")
+    print("| L | route | gamma | sites | sums: largest | median | largest / sqrt(f) | "
+          "by two real | bound used | margins: largest | by two real |")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     rng = np.random.default_rng(2)
     for L in args.fft_error:
+        N = L * L
+        large = L > fast._FFT_LARGE_L
         for gamma in (0.5, 2.2, 4.0):
             kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, gamma, 8, 64)
+            k_full = fast.full_spectrum(kf_hat, L) if large else np.empty((0, 0))
             h = L // 2 + 1
             fold = np.minimum(np.arange(L), L - np.arange(L))
             grid = kfar.reshape(h, h)[fold[:, None], fold[None, :]]
-            errs, scaled = [], []
+            errs, scaled, scaled_real, merr, merr_real = [], [], [], [], []
             for broken in (0.1, 0.5, 0.95, 0.995):
-                intact = (rng.random((L, L)) > broken).astype(np.float64)
-                z = scipy.fft.irfft2(scipy.fft.rfft2(intact, workers=1) * kf_hat, s=(L, L),
-                                     workers=1)
+                intact = (rng.random(N) > broken).astype(np.uint8)
+                cgrid = np.zeros(N)
+                broken_sites = np.flatnonzero(intact == 0)
+                sites = rng.choice(broken_sites, min(7208, broken_sites.size), replace=False)
+                cgrid[sites] = rng.random(sites.size)
+                out = []
+                for kf in (k_full, np.empty((0, 0))):
+                    m, zbase = np.zeros(N), np.zeros(N)
+                    fast._flush_py(cgrid, intact, m, zbase, kf_hat, L, True, True, kf)
+                    out.append((-m.reshape(L, L), zbase.reshape(L, L)))
+                f = intact.mean()
+                ex_m, got_m, got_real = [], [], []
                 for _ in range(args.fft_sites):
                     y, x = rng.integers(0, L, 2)
-                    exact = float(np.sum(np.roll(grid, (y, x), (0, 1)) * intact))
-                    errs.append(abs(z[y, x] - exact) / far_scale)
-                    scaled.append(errs[-1] / np.sqrt(intact.mean()))
-            bound = (f"{fast._FFT_REL_ERR:.0e}" if L <= fast._FFT_LARGE_L
-                     else f"{fast._FFT_REL_ERR_LARGE:.0e} sqrt(f)")
-            print(f"| {L} | {gamma:g} | {len(errs)} | {max(errs):.2e} | "
-                  f"{np.median(errs):.2e} | {max(scaled):.2e} | {bound} |", flush=True)
+                    g = np.roll(grid, (y, x), (0, 1))
+                    exact = math.fsum(g.reshape(N)[intact == 1])   # correctly rounded
+                    errs.append(abs(out[0][1][y, x] - exact) / far_scale)
+                    scaled.append(errs[-1] / np.sqrt(f))
+                    scaled_real.append(abs(out[1][1][y, x] - exact) / far_scale / np.sqrt(f))
+                    ex_m.append(math.fsum(g.reshape(N)[sites] * cgrid[sites]))
+                    got_m.append(out[0][0][y, x])
+                    got_real.append(out[1][0][y, x])
+                top = max(np.abs(ex_m))
+                merr.append(max(np.abs(np.subtract(got_m, ex_m))) / top)
+                merr_real.append(max(np.abs(np.subtract(got_real, ex_m))) / top)
+            bound = (f"{fast._FFT_REL_ERR_LARGE:.0e} sqrt(f)" if large
+                     else f"{fast._FFT_REL_ERR:.0e}")
+            print(f"| {L} | {'one complex' if large else 'two real'} | {gamma:g} | "
+                  f"{len(errs)} | {max(errs):.2e} | {np.median(errs):.2e} | "
+                  f"{max(scaled):.2e} | {max(scaled_real):.2e} | {bound} | {max(merr):.1e} | "
+                  f"{max(merr_real):.1e} |",
+                  flush=True)
     print()
 
 

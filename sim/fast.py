@@ -49,9 +49,11 @@ maps; the loads differ only in rounding (the order of additions, and the FFT's e
 1e-15 of the pending loads), so a decision could flip only where a margin is that close to
 another or to its threshold. bench/bench_fast.py counts how often: never, in 750 realizations.
 
-The flush runs scipy's FFT in object mode (``numba.objmode``); the rest is compiled. The
-FFT's rounding depends on the scipy build, so the fast method is reproducible bit for bit on
-a given installation, not across them (the direct method is, on any IEEE-754 machine).
+The flush runs scipy's FFT in object mode (``numba.objmode``); the rest is compiled. Above
+L = 1025 its two convolutions (the pending loads, the intact map) run as one complex
+transform, faster at those sizes (:func:`_flush_py`). The FFT's rounding depends on the scipy
+build, so the fast method is reproducible bit for bit on a given installation, not across
+them (the direct method is, on any IEEE-754 machine).
 """
 import math
 
@@ -72,15 +74,20 @@ _BOUND_SLACK = 1e-9
 # (measured at most 5.7e-16 on random intact maps at L = 257 and 1025, gamma 1 to 3, and
 # 7.8e-16 at 1025 in bench_fast.py --fft-error; taken as 1e-15). Where it could cost a
 # failing fiber's intact sum more than Z_REL_TARGET relative, the sum is recomputed exactly.
+# With 100 sites a map and a correctly rounded reference, bench_fast.py --fft-error has since
+# found 1.11e-15 at 1025 (gamma = 4): a sum just above the guard may miss Z_REL_TARGET by up
+# to some 10 %. The constant stands, since a larger one changes results at L <= 1025.
 #
 # Above L = 1025 (2049 = 3 x 683 and 4097 = 17 x 241 take pocketfft's Bluestein path) the
 # error is larger, up to 1.5e-15, and the bound follows the intact fraction f of the map
 # convolved: by Parseval, with |Kfar^| <= far_scale, the error's root mean square over the
 # sites is about eps sqrt(f) far_scale or less (measured: the largest error falls like f on
 # random maps, and stays under 1.6e-15 sqrt(f) far_scale for f from 0.005 to 0.9 at L = 2049
-# and 4097). The bound taken there is 3e-15 sqrt(f) far_scale. A constant bound would
-# recompute exactly most intact sums of the last avalanche, which are small: 222,549 of them
-# at L = 2049, gamma = 2.2, with 1e-14.
+# and 4097; so it does with the pending loads in the same complex transform, as _flush_py has
+# it there: 1.58e-15 against 1.63e-15 by two real ones at the same 600 sites). The bound
+# taken there is 3e-15 sqrt(f) far_scale. A constant bound would recompute exactly most
+# intact sums of the last avalanche, which are small: 222,549 of them at L = 2049, gamma = 2.2,
+# with 1e-14.
 _FFT_REL_ERR = 1e-15
 _FFT_REL_ERR_LARGE = 3e-15
 _FFT_LARGE_L = 1025
@@ -93,14 +100,35 @@ ENDGAME = 64
 LISTED = 4
 
 
-def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums):
+def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full):
     """Apply every pending far field (cgrid) to the margins (``margins``); rebuild the far
     intact sums (``sums``).
 
     Both are circular convolutions with Kfar on the L x L torus, by real FFTs. Each is left
     out where it would change nothing: the margins with nothing pending (cgrid is zero), the
     sums with no failure since they were last rebuilt (the same map gives the same bits).
+
+    Given ``k_full`` (Kfar's whole spectrum, which is real: Kfar is even), the two run as one
+    complex transform, the pending loads the real part and the intact map the imaginary one.
+    That is for the sizes above _FFT_LARGE_L: on pocketfft's Bluestein path a real transform
+    costs about as much as a complex one. The two parts share the transform's rounding, which
+    is relative to its largest values, the maps' sums (the zero frequency): the loads are
+    scaled by a power of two (exactly) so that theirs is about an eighth of the intact count
+    (0.09 to 0.18 of it). The intact sums then keep the error of their own real transform,
+    which their guard's bound rests on, and the pending far field's grows about five times,
+    to some 1e-14 of its largest value (bench_fast.py --fft-error measures both).
     """
+    if margins and sums and k_full.size:
+        total = float(cgrid.sum())                   # the loads c_j = sigma_j / Z_j are >= 0
+        if total > 0.0:
+            s = math.ldexp(1.0, round(math.log2(0.125 * float(intact.sum()) / total)))
+            z = np.empty((L, L), dtype=np.complex128)
+            _pack(cgrid, intact, s, z)
+            z = scipy.fft.fft2(z, workers=1, overwrite_x=True)
+            z *= k_full
+            z = scipy.fft.ifft2(z, workers=1, overwrite_x=True)
+            _unpack(z, 1.0 / s, m, zbase)
+            return
     if margins:
         c_hat = scipy.fft.rfft2(cgrid.reshape(L, L), workers=1)
         c_hat *= kf_hat
@@ -109,6 +137,37 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums):
         i_hat = scipy.fft.rfft2(intact.reshape(L, L).astype(np.float64), workers=1)
         i_hat *= kf_hat
         zbase[:] = scipy.fft.irfft2(i_hat, s=(L, L), workers=1).reshape(L * L)
+
+
+@njit(cache=True, nogil=True)
+def _pack(cgrid, intact, s, z):
+    """z = s * cgrid + i * intact, on the L x L grid (s is a power of two: exact)."""
+    zf = z.reshape(cgrid.size)
+    for i in range(cgrid.size):
+        zf[i] = complex(s * cgrid[i], intact[i])
+
+
+@njit(cache=True, nogil=True)
+def _unpack(z, inv, m, zbase):
+    """The margins less z's real part times inv (1 / s, exact), the far intact sums its
+    imaginary part; broken fibers' margins stay +inf."""
+    zf = z.reshape(m.size)
+    for i in range(m.size):
+        w = zf[i]
+        m[i] -= w.real * inv
+        zbase[i] = w.imag
+
+
+@njit(cache=True, nogil=True)
+def full_spectrum(kf_hat, L):
+    """Kfar's whole L x L spectrum from its half, ``kf_hat`` (scipy's rfft2): the real parts
+    (Kfar is even, so its transform is real), and column x >= L // 2 + 1 that of L - x."""
+    h = L // 2 + 1
+    k_full = np.empty((L, L), dtype=np.float64)
+    for y in range(L):
+        for x in range(L):
+            k_full[y, x] = kf_hat[y, x].real if x < h else kf_hat[y, L - x].real
+    return k_full
 
 
 @njit(cache=True, nogil=True)
@@ -401,10 +460,10 @@ def _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group):
 
 
 @njit(cache=True)  # the object-mode block takes the GIL itself; run_fast releases it
-def _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group, cand, ncand,
-           pos, nbmin, G, B, sums):
+def _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin, group, cand,
+           ncand, pos, nbmin, G, B, sums):
     with objmode():
-        _flush_py(cgrid, intact, m, zbase, kf_hat, L, P > 0, sums)
+        _flush_py(cgrid, intact, m, zbase, kf_hat, L, P > 0, sums, k_full)
     for q in range(P):
         cgrid[psite[q]] = 0.0
     Uf[:] = 0.0
@@ -696,9 +755,10 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     intact sum).
 
     ``check`` also audits, after every drive and step, every deferred fiber exactly
-    (O(N * pending)): for tests. ``fft_model`` picks the bound of the FFT's error behind the
-    exact fallback of the intact sums: -1 by size (the scaled one above L = 1025), 0 the
-    constant one, 1 the scaled one (so that tests run it on small lattices). ``listed``:
+    (O(N * pending)): for tests. ``fft_model`` picks the flush's FFT and the bound of its
+    error behind the exact fallback of the intact sums: -1 by size (that of the large sizes
+    above L = 1025), 0 two real transforms and the constant bound, 1 one complex transform
+    and the scaled bound (so that tests run it on small lattices). ``listed``:
     from how few intact fibers on (N / listed) the exact sums and transfers run over a list of
     the intact sites (the same bits either way: 1 always, a huge value never).
     """
@@ -752,6 +812,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     start = np.empty(N, dtype=np.int64)
     nn = near_w.shape[0]
     scaled = L > _FFT_LARGE_L if fft_model < 0 else fft_model == 1
+    # the sizes above _FFT_LARGE_L flush both maps in one complex transform (_flush_py)
+    k_full = full_spectrum(kf_hat, L) if scaled and has_far else np.empty((0, 0))
     zguard = _zguard(far_scale, L, N, scaled)
     work_budget = 8.0 * N * math.log2(N)
 
@@ -781,7 +843,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     while n_intact > 0:
         # ---- the drive: the smallest exact margin, among candidates and watched blocks
         if has_far and P >= pmax:
-            _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
+            _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin, group,
                    cand, ncand, pos, nbmin, G, B, zstale)
             zstale = False
             uf_top = 0.0
@@ -840,8 +902,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 break
             if has_far and n_intact * endgame <= N:
                 if P > 0 or ncand > 0:      # the endgame has no use for zbase
-                    _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
-                           cand, ncand, pos, nbmin, G, B, False)
+                    _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin,
+                           group, cand, ncand, pos, nbmin, G, B, False)
                     zguard = _zguard(far_scale, L, n_intact, scaled)
                     n_flush += 1
                 n_aval, n_broken, max_err = _endgame(
@@ -852,7 +914,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             pre = has_far and P + n_fail - zfrom > pmax
             if pre:
                 # too many failures since the intact sums were flushed: flush them first
-                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
+                _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin, group,
                        cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
                 uf_top = 0.0
@@ -977,7 +1039,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 for k in range(ncand):
                     cm[k] = m[cand[k]]
             if big:
-                _flush(cgrid, intact, m, zbase, kf_hat, L, psite, P, Uf, Uc, cmin, group,
+                _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin, group,
                        cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
                 uf_top = 0.0

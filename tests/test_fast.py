@@ -253,6 +253,65 @@ def test_the_listed_path_changes_no_bit(L, gamma):
     assert a[6][1] > 0 and a[6][2] > 0       # exact sums and transfers ran
 
 
+@pytest.mark.parametrize("L", [17, 32, 33])
+def test_one_complex_flush_is_the_two_real_ones(L):
+    """The large sizes' flush (one complex transform of the pending loads and the intact map,
+    Kfar's whole spectrum from its half) against the two real ones: the same convolutions to
+    the FFT's rounding, whatever the loads' scale; and where only one of the two is due, or
+    the loads are all zero, the very same bits."""
+    N = L * L
+    rng = np.random.default_rng(L)
+    kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, 2.2, 2, 3)
+    k_full = fast.full_spectrum(kf_hat, L)
+    h = L // 2 + 1
+    fold = np.minimum(np.arange(L), L - np.arange(L))
+    grid = kfar.reshape(h, h)[fold[:, None], fold[None, :]]
+    np.testing.assert_allclose(k_full, np.fft.fft2(grid).real, rtol=0, atol=1e-14 * far_scale)
+    np.testing.assert_array_equal(k_full[:, 1:], k_full[:, :0:-1])      # Kfar is even
+    dense = np.array([np.roll(grid, (y, x), (0, 1)).reshape(N) for y in range(L)
+                      for x in range(L)])                # dense[i] @ v: the exact sum at i
+    for scale in (1e-9, 1.0, 1e6):
+        intact = (rng.random(N) > 0.4).astype(np.uint8)
+        cgrid = np.where(intact == 0, scale * rng.random(N), 0.0)
+        out = {}
+        for route, kf in (("complex", k_full), ("real", np.empty((0, 0)))):
+            for margins, sums in ((True, True), (True, False), (False, True)):
+                m, zbase = np.zeros(N), np.full(N, -1.0)
+                fast._flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, kf)
+                out[route, margins, sums] = m, zbase
+        for key in ((True, False), (False, True)):   # one due: the same route, the same bits
+            for a, b in zip(out[("complex",) + key], out[("real",) + key]):
+                np.testing.assert_array_equal(a, b)
+        m, zbase = out["complex", True, True]
+        mr, zr = out["real", True, True]
+        assert not np.array_equal(zbase, zr)          # the complex route did run
+        exact_far = dense @ cgrid
+        exact_z = dense @ intact.astype(np.float64)
+        assert np.abs(m + exact_far).max() <= 1e-14 * np.abs(exact_far).max()
+        assert np.abs(zbase - exact_z).max() <= fast._FFT_REL_ERR_LARGE * far_scale
+        assert np.abs(zr - exact_z).max() <= fast._FFT_REL_ERR * far_scale
+    zero, m0 = np.zeros(N), rng.random(N)
+    for kf in (k_full, np.empty((0, 0))):
+        m, zbase = m0.copy(), np.full(N, -1.0)
+        fast._flush_py(zero, intact, m, zbase, kf_hat, L, True, True, kf)
+        out[kf.size > 0] = m, zbase
+    for a, b in zip(out[True], out[False]):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_large_sizes_flush_by_one_complex_transform():
+    """fft_model=1 (the sizes above L = 1025) takes the complex route in run_fast: where
+    neither bound recomputes a sum exactly, the route is all that differs from fft_model=0,
+    and it shows in the last bits of the stresses, not in the process."""
+    L, gamma = 33, 2.2
+    th = sim.weibull_thresholds(L, 2.0, seed=5)
+    one = _run_fast(th, L, gamma, R=2, B=3, pmax=7, fft_model=1)
+    two = _run_fast(th, L, gamma, R=2, B=3, pmax=7, fft_model=0)
+    assert one[6][1] == two[6][1] == 0 and one[6][0] == two[6][0] > 0
+    _assert_same_process(one, two)
+    assert not np.array_equal(one[2], two[2])
+
+
 def test_the_scaled_guard_follows_the_intact_fraction():
     g = fast._zguard
     assert g(10.0, 33, 33 * 33, False) == pytest.approx(10.0 * fast._FFT_REL_ERR / 1e-12)
