@@ -115,8 +115,8 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full):
     is relative to its largest values, the maps' sums (the zero frequency): the loads are
     scaled by a power of two (exactly) so that theirs is about an eighth of the intact count
     (0.09 to 0.18 of it). The intact sums then keep the error of their own real transform,
-    which their guard's bound rests on, and the pending far field's grows about five times,
-    to some 1e-14 of its largest value (bench_fast.py --fft-error measures both).
+    which their guard's bound rests on, and the pending far field's grows 1.4 to 6 times,
+    to under 1e-14 of its largest value (bench_fast.py --fft-error measures both).
     """
     if margins and sums and k_full.size:
         total = float(cgrid.sum())                   # the loads c_j = sigma_j / Z_j are >= 0
