@@ -111,17 +111,22 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full):
     Given ``k_full`` (Kfar's whole spectrum, which is real: Kfar is even), the two run as one
     complex transform, the pending loads the real part and the intact map the imaginary one.
     That is for the sizes above _FFT_LARGE_L: on pocketfft's Bluestein path a real transform
-    costs about as much as a complex one. The two parts share the transform's rounding, which
-    is relative to its largest values, the maps' sums (the zero frequency): the loads are
-    scaled by a power of two (exactly) so that theirs is about an eighth of the intact count
-    (0.09 to 0.18 of it). The intact sums then keep the error of their own real transform,
-    which their guard's bound rests on, and the pending far field's grows 1.4 to 6 times,
-    to under 1e-14 of its largest value (bench_fast.py --fft-error measures both).
+    costs about three quarters of a complex one. The two parts share the transform's
+    rounding. With loads spread over many failures it follows the largest values in the
+    transform, the maps' sums (the zero frequency): the loads are scaled by a power of two
+    (exactly) so that theirs is about an eighth of the intact count (0.09 to 0.18 of it).
+    The intact sums then keep about the error of their own real transform, which their
+    guard's bound rests on, and the pending far field's grows 1.4 to 6 times, to under 1e-14
+    of its largest value (bench_fast.py --fft-error measures both). One load far above the
+    others (a failure with few intact fibers near it, at large gamma) would swamp the intact
+    sums instead, by up to 90 times at L = 257: where the largest scaled load exceeds half
+    the intact map's norm (sqrt of the intact count), the two run as two real transforms.
     """
     if margins and sums and k_full.size:
         total = float(cgrid.sum())                   # the loads c_j = sigma_j / Z_j are >= 0
-        if total > 0.0:
-            s = math.ldexp(1.0, round(math.log2(0.125 * float(intact.sum()) / total)))
+        n = float(intact.sum())
+        s = math.ldexp(1.0, round(math.log2(0.125 * n / total))) if total > 0.0 < n else 0.0
+        if 0.0 < s * float(cgrid.max()) <= 0.5 * math.sqrt(n):
             z = np.empty((L, L), dtype=np.complex128)
             _pack(cgrid, intact, s, z)
             z = scipy.fft.fft2(z, workers=1, overwrite_x=True)

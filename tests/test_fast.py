@@ -1,4 +1,6 @@
 """The fast method (sim.fast) against the direct method, the reference and its own bound."""
+import math
+
 import numpy as np
 import pytest
 
@@ -257,8 +259,9 @@ def test_the_listed_path_changes_no_bit(L, gamma):
 def test_one_complex_flush_is_the_two_real_ones(L):
     """The large sizes' flush (one complex transform of the pending loads and the intact map,
     Kfar's whole spectrum from its half) against the two real ones: the same convolutions to
-    the FFT's rounding, whatever the loads' scale; and where only one of the two is due, or
-    the loads are all zero, the very same bits."""
+    the FFT's rounding, whatever the loads' scale; and where only one of the two is due, the
+    loads are all zero, or one load stands far above the others (its rounding would swamp
+    the intact sums), the very same bits."""
     N = L * L
     rng = np.random.default_rng(L)
     kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, 2.2, 2, 3)
@@ -268,8 +271,11 @@ def test_one_complex_flush_is_the_two_real_ones(L):
     grid = kfar.reshape(h, h)[fold[:, None], fold[None, :]]
     np.testing.assert_allclose(k_full, np.fft.fft2(grid).real, rtol=0, atol=1e-14 * far_scale)
     np.testing.assert_array_equal(k_full[:, 1:], k_full[:, :0:-1])      # Kfar is even
-    dense = np.array([np.roll(grid, (y, x), (0, 1)).reshape(N) for y in range(L)
-                      for x in range(L)])                # dense[i] @ v: the exact sum at i
+    dense = [np.roll(grid, (y, x), (0, 1)).reshape(N) for y in range(L) for x in range(L)]
+
+    def exact(v):                                        # the sums at every site, rounded once
+        return np.array([math.fsum(row * v) for row in dense])
+
     for scale in (1e-9, 1.0, 1e6):
         intact = (rng.random(N) > 0.4).astype(np.uint8)
         cgrid = np.where(intact == 0, scale * rng.random(N), 0.0)
@@ -285,11 +291,20 @@ def test_one_complex_flush_is_the_two_real_ones(L):
         m, zbase = out["complex", True, True]
         mr, zr = out["real", True, True]
         assert not np.array_equal(zbase, zr)          # the complex route did run
-        exact_far = dense @ cgrid
-        exact_z = dense @ intact.astype(np.float64)
+        exact_far = exact(cgrid)
+        exact_z = exact(intact.astype(np.float64))
         assert np.abs(m + exact_far).max() <= 1e-14 * np.abs(exact_far).max()
-        assert np.abs(zbase - exact_z).max() <= fast._FFT_REL_ERR_LARGE * far_scale
-        assert np.abs(zr - exact_z).max() <= fast._FFT_REL_ERR * far_scale
+        bound = fast._FFT_REL_ERR_LARGE * math.sqrt(intact.mean()) * far_scale
+        assert np.abs(zbase - exact_z).max() <= bound
+        assert np.abs(zr - exact_z).max() <= bound
+        one = cgrid.copy()
+        one[np.flatnonzero(intact == 0)[0]] = 1e3 * scale     # one load far above the rest
+        for kf in (k_full, np.empty((0, 0))):
+            m, zbase = np.zeros(N), np.full(N, -1.0)
+            fast._flush_py(one, intact, m, zbase, kf_hat, L, True, True, kf)
+            out[kf.size > 0] = m, zbase
+        for a, b in zip(out[True], out[False]):
+            np.testing.assert_array_equal(a, b)
     zero, m0 = np.zeros(N), rng.random(N)
     for kf in (k_full, np.empty((0, 0))):
         m, zbase = m0.copy(), np.full(N, -1.0)
@@ -310,6 +325,10 @@ def test_the_large_sizes_flush_by_one_complex_transform():
     assert one[6][1] == two[6][1] == 0 and one[6][0] == two[6][0] > 0
     _assert_same_process(one, two)
     assert not np.array_equal(one[2], two[2])
+    # and at L <= 1025 the default (fft_model=-1) is the two real transforms, bit for bit
+    default = _run_fast(th, L, gamma, R=2, B=3, pmax=7)
+    for a, b in zip(default[:5], two[:5]):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_the_scaled_guard_follows_the_intact_fraction():
