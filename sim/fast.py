@@ -46,8 +46,9 @@ are the bits of one sum at a time; tests hold them to that, bit for bit.
 
 Given the same thresholds, the process is the direct method's: same avalanches, same broken
 maps; the loads differ only in rounding (the order of additions, and the FFT's error of about
-1e-15 of the pending loads), so a decision could flip only where a margin is that close to
-another or to its threshold. bench/bench_fast.py counts how often: never, in 750 realizations.
+1e-15 of the pending loads, under 1e-14 above L = 1025), so a decision could flip only where a
+margin is that close to another or to its threshold. bench/bench_fast.py counts how often:
+never, in 750 realizations.
 
 The flush runs scipy's FFT in object mode (``numba.objmode``); the rest is compiled. Above
 L = 1025 its two convolutions (the pending loads, the intact map) run as one complex
@@ -74,9 +75,10 @@ _BOUND_SLACK = 1e-9
 # (measured at most 5.7e-16 on random intact maps at L = 257 and 1025, gamma 1 to 3, and
 # 7.8e-16 at 1025 in bench_fast.py --fft-error; taken as 1e-15). Where it could cost a
 # failing fiber's intact sum more than Z_REL_TARGET relative, the sum is recomputed exactly.
-# With 100 sites a map and a correctly rounded reference, bench_fast.py --fft-error has since
-# found 1.11e-15 at 1025 (gamma = 4): a sum just above the guard may miss Z_REL_TARGET by up
-# to some 10 %. The constant stands, since a larger one changes results at L <= 1025.
+# With 100 sites per gamma (25 a map) and a correctly rounded reference, bench_fast.py
+# --fft-error has since found 1.11e-15 at 1025 (gamma = 4): a sum just above the guard may
+# miss Z_REL_TARGET by up to some 10 %. The constant stands, since a larger one changes
+# results at L <= 1025.
 #
 # Above L = 1025 (2049 = 3 x 683 and 4097 = 17 x 241 take pocketfft's Bluestein path) the
 # error is larger, up to 1.5e-15, and the bound follows the intact fraction f of the map
