@@ -19,6 +19,11 @@
 ``--against REV`` times the fast method of git revision REV (its sim/fast.py, loaded beside
 today's) on the same thresholds in the same run, and checks that the two give the same
 sequence: the speed-up of a change, measured against its baseline on one machine at one time.
+Both methods stop once the catastrophic avalanche is certain to break every fiber left, as
+``sim.simulate`` has them (sim.kernels.certain_catastrophe), and "same sequence" compares what
+simulate reports (the avalanches, the lifetimes but the catastrophic one's, the failure order
+up to its start); ``--to-the-end`` runs every realization to the last fiber and compares whole
+processes, as this benchmark did before 2026-12-15 (a baseline of ``--against`` always does).
 ``--fft-error L ...`` measures the flush's error against exact sums at random sites, by the
 route the fast method takes at each L (the constants behind its guard of the intact sums, and
 the pending far field's error beside that of two real transforms; sim/fast.py). ``--check-L
@@ -61,11 +66,24 @@ def tables_of(L, gamma, module=fast):
     return _BASE_TABLES[L, gamma]
 
 
+# Whether today's methods stop once the catastrophic avalanche is certain, as sim.simulate
+# has them (the default), or run it to the last fiber (--to-the-end, as before 2026-12-15).
+STOP = [True]
+
+
 def run_fast(th, L, gamma, module=fast):
-    """One realization by ``module``'s fast method, with its own parameters and tables."""
+    """One realization by ``module``'s fast method, with its own parameters and tables
+    (today's stops as STOP says; a baseline's runs as it did)."""
     R, B, pmax, kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = tables_of(L, gamma, module)
-    return module.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R,
-                           B, T, pmax, far_scale, False)
+    args = (th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B, T, pmax,
+            far_scale, False)
+    if module is fast:
+        return module.run_fast(*args, stop_when_certain=STOP[0])
+    return module.run_fast(*args)
+
+
+def run_direct_as_simulate(table, th, L):
+    return run_direct(table, th, L, False, False, STOP[0])
 
 
 def fast_at(rev):
@@ -93,7 +111,14 @@ def timed(fn, repeats):
 
 
 def same(a, b):
-    return all(np.array_equal(x, y) for x, y in ((a[0], b[0]), (a[1], b[1]), (a[3], b[3])))
+    """The same realization as sim.simulate reports it: every avalanche's size, every
+    lifetime but the catastrophic avalanche's, and the failure order up to its start (the
+    rest of it is left unsimulated where its outcome is certain)."""
+    if not STOP[0]:                  # run to the end: the whole process
+        return all(np.array_equal(x, y) for x, y in ((a[0], b[0]), (a[1], b[1]), (a[3], b[3])))
+    n = int(a[4][-1])
+    return (np.array_equal(a[0], b[0]) and np.array_equal(a[1][:-1], b[1][:-1])
+            and np.array_equal(a[4], b[4]) and np.array_equal(a[3][:n], b[3][:n]))
 
 
 def speed(args):
@@ -117,7 +142,7 @@ def speed(args):
             t_fast, f = timed(lambda: run_fast(th, L, gamma), args.repeats)
             times[L, gamma] = t_fast
             if L <= args.direct_max_L:
-                t_dir, d = timed(lambda: run_direct(table, th, L, False, False),
+                t_dir, d = timed(lambda: run_direct_as_simulate(table, th, L),
                                  args.direct_repeats)
                 ratio, agree = f"{t_dir / t_fast:.1f}", "yes" if same(f, d) else "**no**"
                 t_dir = f"{t_dir:.3f}"
@@ -231,7 +256,7 @@ def agreement(args):
             for seed in range(args.seeds):
                 th = sim.weibull_thresholds(L, 2.0, seed=seed)
                 differ += not same(run_fast(th, L, gamma),
-                                   run_direct(table, th, L, False, False))
+                                   run_direct_as_simulate(table, th, L))
             print(f"| {L} | {gamma:g} | {differ} of {args.seeds} |", flush=True)
     print()
     L, gamma = 257, 2.2
@@ -239,7 +264,7 @@ def agreement(args):
     a, b, differ = [], [], 0
     for seed in range(args.dist_seeds):
         th = sim.weibull_thresholds(L, 2.0, seed=seed)
-        f, d = run_fast(th, L, gamma), run_direct(table, th, L, False, False)
+        f, d = run_fast(th, L, gamma), run_direct_as_simulate(table, th, L)
         a.append(f[2][-1])
         b.append(d[2][-1])
         differ += not same(f, d)
@@ -265,7 +290,7 @@ def check_large(args):
         differ, rel = 0, 0.0
         for seed in range(args.check_seeds):
             th = sim.weibull_thresholds(L, 2.0, seed=seed)
-            f, d = run_fast(th, L, gamma), run_direct(table, th, L, False, False)
+            f, d = run_fast(th, L, gamma), run_direct_as_simulate(table, th, L)
             differ += not same(f, d)
             rel = max(rel, abs(f[2][-1] - d[2][-1]) / d[2][-1])
         print(f"| {L} | {gamma:g} | {args.check_seeds} | {differ} | {rel:.1e} |", flush=True)
@@ -294,7 +319,12 @@ def main(argv=None):
                    help="also check the sequences against the direct method at this L, for "
                         "every --gamma, on --check-seeds seeds")
     p.add_argument("--check-seeds", type=int, default=3)
+    p.add_argument("--to-the-end", action="store_true",
+                   help="run the catastrophic avalanche to the last fiber instead of stopping "
+                        "where its outcome is certain (as sim.simulate does), and compare "
+                        "whole processes")
     args = p.parse_args(argv)
+    STOP[0] = not args.to_the_end
 
     th = sim.weibull_thresholds(9, 2.0, 0)      # compile or load the caches outside timings
     run_fast(th, 9, 2.2)

@@ -44,6 +44,13 @@ to the candidates, the endgame's sums and transfers) advance four independent su
 and index with unsigned integers: each sum still takes its terms in its own order, so these
 are the bits of one sum at a time; tests hold them to that, bit for bit.
 
+Like the direct method, it can stop once the running avalanche is certain to break every fiber
+left (``stop_when_certain``, as :func:`sim.simulate` runs it; :func:`sim.kernels.
+certain_catastrophe`): the load F then exceeds the thresholds left, so some fiber is always
+over its own. Nothing after the catastrophic avalanche's start is reported, and the part left
+out is the costly one at large gamma (a crack through a mostly broken lattice, where the
+exact O(N) sums and transfers run).
+
 Given the same thresholds, the process is the direct method's: same avalanches, same broken
 maps; the loads differ only in rounding (the order of additions, and the FFT's error of about
 1e-15 of the pending loads, under 1e-14 above L = 1025), so a decision could flip only where a
@@ -62,8 +69,9 @@ import numpy as np
 import scipy.fft
 from numba import njit, objmode
 
-from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer, distance_grid,
-                      kernel_table, remove_failing)
+from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
+                      certain_catastrophe, distance_grid, drop_thresholds, finish_certain,
+                      kernel_table, remove_failing, threshold_sum)
 
 # simulate(method="auto") runs the fast method from this size up (bench/bench_fast.py).
 AUTO_MIN_L = 65
@@ -753,13 +761,15 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
 
 @njit(cache=True, nogil=True)
 def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T, pmax,
-             far_scale, check, endgame=ENDGAME, fft_model=-1, listed=LISTED):
+             far_scale, check, endgame=ENDGAME, fft_model=-1, listed=LISTED,
+             stop_when_certain=False):
     """Simulate one realization to global failure by the fast method (see the module doc).
 
     Same returns as :func:`sim.kernels.run_direct`, and a tuple of counters: (flushes,
     intact sums recomputed exactly, transfers made exactly, and with ``check``: deferred
     fibers found over their bound or their threshold, the largest relative error of an
-    intact sum).
+    intact sum; then the fibers left unsimulated by ``stop_when_certain``, as in
+    :func:`sim.kernels.run_direct`: the catastrophic avalanche is certain to break them).
 
     ``check`` also audits, after every drive and step, every deferred fiber exactly
     (O(N * pending)): for tests. ``fft_model`` picks the flush's FFT and the bound of its
@@ -846,6 +856,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     n_listed = -1                              # (built when first needed)
     acc = np.zeros(_LANES + 1, dtype=np.float64)
     kfar_max = kfar.max()
+    th_left = threshold_sum(th) if stop_when_certain else np.zeros(2)
+    n_left = 0
     _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group)
     while n_intact > 0:
         # ---- the drive: the smallest exact margin, among candidates and watched blocks
@@ -907,6 +919,14 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             zstale = True          # zbase does not know this step's failures
             if n_intact == 0:
                 break
+            if stop_when_certain:
+                drop_thresholds(th_left, th, failing, n_fail)
+                if certain_catastrophe(F, th_left):
+                    size += n_intact
+                    n_broken = finish_certain(intact, order, n_broken)
+                    n_left = n_intact
+                    n_intact = 0
+                    break
             if has_far and n_intact * endgame <= N:
                 if P > 0 or ncand > 0:      # the endgame has no use for zbase
                     _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin,
@@ -1073,7 +1093,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
         lifetimes[n_aval] = steps
         n_aval += 1
     return (sizes[:n_aval].copy(), lifetimes[:n_aval].copy(), stress[:n_aval].copy(),
-            order, start[:n_aval].copy(), max_err, (n_flush, n_exact, n_xfer, n_bad, max_zerr))
+            order, start[:n_aval].copy(), max_err,
+            (n_flush, n_exact, n_xfer, n_bad, max_zerr, n_left))
 
 
 # ---------------------------------------------------------------------------- set-up

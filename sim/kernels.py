@@ -155,8 +155,68 @@ def remove_failing(failing, n_fail, thresholds, margin, D, intact, order, n_brok
     return n_broken
 
 
+# An avalanche is certain to break every fiber left once the load they carry, F, exceeds the sum
+# of their thresholds by this much relative (certain_catastrophe): far above the drift of the
+# loads' sum from F that the check mode bounds (1e-10) and the rounding of the running sum.
+CERTAIN_MARGIN = 1e-8
+
+
 @njit(cache=True, nogil=True)
-def run_direct(ktab, thresholds, L, check, compensated):
+def threshold_sum(thresholds):
+    """The running sum of the intact fibers' thresholds at the start: ``acc`` of
+    :func:`drop_thresholds` (Neumaier-compensated, [sum, compensation])."""
+    acc = np.zeros(2, dtype=np.float64)
+    for i in range(thresholds.shape[0]):
+        _neumaier(acc, thresholds[i])
+    return acc
+
+
+@njit(cache=True, nogil=True)
+def _neumaier(acc, v):
+    s = acc[0]
+    t = s + v
+    if abs(s) >= abs(v):
+        acc[1] += (s - t) + v
+    else:
+        acc[1] += (v - t) + s
+    acc[0] = t
+
+
+@njit(cache=True, nogil=True)
+def drop_thresholds(acc, thresholds, failing, n_fail):
+    """Take the thresholds of the step's fibers failing[:n_fail] out of the running sum."""
+    for a in range(n_fail):
+        _neumaier(acc, -thresholds[failing[a]])
+
+
+@njit(cache=True, nogil=True)
+def certain_catastrophe(F, acc):
+    """Whether the running avalanche will break every fiber left, whatever happens next.
+
+    Within an avalanche the intact fibers carry F between them (SPEC: load is conserved),
+    and failures only take thresholds out of their sum. While F exceeds that sum, some intact
+    fiber carries more than its threshold (the loads cannot all be below their thresholds and
+    add up to more than the thresholds do), so the avalanche cannot stop until no fiber is
+    left: it is the catastrophic one. Nothing after its start is reported (σ_c, the avalanches
+    before it, the broken map before it: :func:`sim.simulate`), so the rest of it need not be
+    simulated. ``acc`` is the running threshold sum (:func:`threshold_sum`).
+    """
+    return F * (1.0 - CERTAIN_MARGIN) > acc[0] + acc[1]
+
+
+@njit(cache=True, nogil=True)
+def finish_certain(intact, order, n_broken):
+    """After a certain catastrophe: the fibers still intact go to ``order`` in site order
+    (they would all fail in this avalanche; in what order is left unsimulated)."""
+    for i in range(intact.shape[0]):
+        if intact[i]:
+            order[n_broken] = i
+            n_broken += 1
+    return n_broken
+
+
+@njit(cache=True, nogil=True)
+def run_direct(ktab, thresholds, L, check, compensated, stop_when_certain=False):
     """Simulate one realization to global failure by the direct method (SPEC, exactly).
 
     Parameters
@@ -172,6 +232,12 @@ def run_direct(ktab, thresholds, L, check, compensated):
         against F (load conservation); costs O(N) per step.
     compensated : bool
         Compute every intact sum with compensated summation (for tests of the fast sum).
+    stop_when_certain : bool
+        Stop once the running avalanche is certain to break every fiber left
+        (:func:`certain_catastrophe`): its size is then every fiber intact at its start, as
+        it would be, but its lifetime counts only the steps run and ``order`` lists the
+        fibers it had not yet broken in site order. Everything before it is unchanged bit
+        for bit; :func:`sim.simulate` reports nothing after its start.
 
     Returns
     -------
@@ -205,6 +271,7 @@ def run_direct(ktab, thresholds, L, check, compensated):
     n_broken = 0
     n_aval = 0
     max_err = 0.0
+    th_left = threshold_sum(thresholds) if stop_when_certain else np.zeros(2)
     _row_minima(margin, L, rowmin)
     while n_intact > 0:
         # Quasi-static drive: raise every intact fiber to the weakest one's threshold.
@@ -226,6 +293,13 @@ def run_direct(ktab, thresholds, L, check, compensated):
             n_intact -= n_fail
             if n_intact == 0:
                 break
+            if stop_when_certain:
+                drop_thresholds(th_left, thresholds, failing, n_fail)
+                if certain_catastrophe(F, th_left):
+                    size += n_intact
+                    n_broken = finish_certain(intact, order, n_broken)
+                    n_intact = 0
+                    break
             for a in range(n_fail):
                 j = failing[a]
                 if compensated:

@@ -243,7 +243,10 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
         one (:mod:`sim.fast`) defers the far field and applies it by FFT. Both give the same
         realization up to the order of floating-point additions (an avalanche could differ
         only where two margins agree to ~1e-15). "auto" (see :func:`resolve_method`) picks
-        the faster; the result says which ran.
+        the faster; the result says which ran. Either stops once the catastrophic
+        avalanche is certain to break every fiber left (:func:`sim.kernels.
+        certain_catastrophe`): nothing after its start is reported, so every value here
+        is, bit for bit, that of the run to the last fiber.
     distribution : "weibull" or "uniform"
         The threshold distribution (SPEC): Weibull (rho, sigma0), or uniform on [low, high)
         with 0 <= low < high. Parameters that could overflow raise ValueError.
@@ -266,12 +269,12 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
     method = resolve_method(L, gamma, method)
     if method == "direct":
         sizes, lifetimes, stress, order, start, load_err = run_direct(
-            _cached_table(L, gamma), th, L, bool(check), False)
+            _cached_table(L, gamma), th, L, bool(check), False, True)
     else:
         R, B, pmax, kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = _cached_fast(L, gamma)
         sizes, lifetimes, stress, order, start, load_err, counters = fast.run_fast(
             th, L, _cached_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B, T, pmax,
-            far_scale, bool(check))
+            far_scale, bool(check), stop_when_certain=True)
         if check and counters[3]:
             raise RuntimeError(f"fast method: {counters[3]} deferred fibers broke their bound")
         if check and counters[4] > fast.Z_REL_TARGET:

@@ -34,7 +34,7 @@ def _assert_same_process(f, d):
 
 
 def _assert_audit_clean(f):
-    flushes, exact, xfer, bad, zerr = f[6]
+    flushes, exact, xfer, bad, zerr = f[6][:5]
     assert bad == 0                          # no deferred fiber over its bound or threshold
     assert zerr <= fast.Z_REL_TARGET         # every intact sum to 1e-12 relative
     assert f[5] < 1e-10                      # load conserved through every step

@@ -4,6 +4,7 @@ import pytest
 
 import reference
 import sim
+from sim import fast
 from sim.kernels import kernel_table, run_direct
 
 GAMMAS = [0.0, 0.5, 1.5, 2.2, 3.0, 9.0, 30.0]
@@ -185,3 +186,74 @@ def test_thresholds_as_map():
     a = sim.simulate(6, 2.2, thresholds=th)
     b = sim.simulate(6, 2.2, thresholds=th.reshape(6, 6))
     assert a.sigma_c == b.sigma_c
+
+
+# ---- the certain catastrophe: both methods stop where the rest can only break every fiber
+
+
+def _run(method, th, L, gamma, stop):
+    """(sizes, lifetimes, stress, order, start, fibers left unsimulated or None)."""
+    if method == "direct":
+        return run_direct(kernel_table(L, gamma), th, L, False, False, stop) + (None,)
+    R, B, pmax = fast.default_params(L, gamma)
+    kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B)
+    out = fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
+                        T, pmax, far_scale, False, stop_when_certain=stop)
+    return out[:5] + (out[6][5],)
+
+
+@pytest.mark.parametrize("method", ["direct", "fast"])
+@pytest.mark.parametrize("gamma", [0.0, 1.0, 2.2, 9.0])
+def test_the_stop_when_certain_changes_nothing_reported(method, gamma):
+    """Stopped where the catastrophic avalanche is certain, a run reports what it reports run
+    to the last fiber, bit for bit: every avalanche's size (the catastrophic one's too), every
+    drive's stress, every lifetime but the catastrophic one's, the failure order up to its
+    start; the rest of ``order`` is the fibers left, in site order."""
+    L = 17
+    shorter = 0
+    for seed in range(4):
+        for dist in ("weibull", "uniform"):
+            th = sim.draw_thresholds(L, seed, sim.Disorder(dist, 2.0, 1.0, 0.0, 1.0))
+            full = _run(method, th, L, gamma, False)
+            cut = _run(method, th, L, gamma, True)
+            for a, b in ((full[0], cut[0]), (full[2], cut[2]), (full[4], cut[4]),
+                         (full[1][:-1], cut[1][:-1])):
+                np.testing.assert_array_equal(a, b)
+            n = int(full[4][-1])
+            np.testing.assert_array_equal(full[3][:n], cut[3][:n])
+            assert sorted(cut[3].tolist()) == list(range(L * L))
+            assert 1 <= cut[1][-1] <= full[1][-1]
+            shorter += cut[1][-1] < full[1][-1]
+            if method == "fast":
+                assert full[5] == 0
+                left = cut[5]
+                assert 0 < left < full[0][-1]            # it stopped, inside the avalanche
+                assert np.all(np.diff(cut[3][L * L - left:]) > 0)   # the rest, in site order
+                # when it stopped, the load F exceeded the thresholds of the fibers left
+                F = cut[2][-1] * L * L
+                assert F > th[cut[3][L * L - left:]].sum()
+    assert shorter >= 4
+
+
+@pytest.mark.parametrize("method", ["direct", "fast"])
+@pytest.mark.parametrize("eps", [0.005, 1e-7])
+def test_an_avalanche_that_stops_just_short_of_certain_runs_on(method, eps):
+    """Global load sharing on 9 fibers: one of threshold w, eight of threshold 1. The first
+    drive breaks the weak one; the others then carry 9w/8 = 1 - eps, under their thresholds,
+    and the avalanche stops, although F = 9w is only a fraction eps/(1 - eps) short of the
+    thresholds left (8). A stop any less careful than that (F over 99.5 % of the thresholds,
+    or over 1 - 1e-7 of them) takes it for the catastrophic one; the right answer is two
+    avalanches, the second at F = 8 breaking all eight."""
+    w = 8.0 / 9.0 * (1.0 - eps)
+    th = np.r_[w, np.ones(8)]
+    real = sim.simulate(3, 0.0, thresholds=th, method=method)
+    assert real.n_avalanches == 1 and real.avalanche_sizes.tolist() == [1]
+    assert real.sigma_c == pytest.approx(8.0 / 9.0, rel=1e-12)
+    assert real.final_avalanche_size == 8
+    ref = reference.simulate(th, 3, 0.0)
+    _assert_same_as_reference(real, ref)
+    # and where F does exceed them, the first avalanche is the catastrophic one
+    th[0] = 8.0 / 9.0 * (1.0 + 1e-6)
+    real = sim.simulate(3, 0.0, thresholds=th, method=method)
+    assert real.n_avalanches == 0 and real.final_avalanche_size == 9
+    assert real.sigma_c == pytest.approx(th[0], rel=1e-12)
