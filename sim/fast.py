@@ -760,9 +760,88 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
 
 
 @njit(cache=True, nogil=True)
+def _run_uniform(th, L, kmin, check, stop_when_certain):
+    """:func:`run_fast` for a uniform kernel (gamma = 0, global load sharing): the same
+    process in the same arithmetic, bit for bit, without the blocks and candidates.
+
+    Every intact fiber then carries the same load E and keeps its margin m_i = th_i (nothing
+    is near or far), so the drive's minimum is the smallest threshold left and a step breaks
+    the intact fibers with th_i <= E: the broken fibers are always the weakest, a prefix of
+    the thresholds in ascending order (ties by site). Each failing fiber carries
+    th_j - m_j + E + 0 = E, its intact sum is kmin * n_intact + 0, and E takes c * kmin once
+    per failing fiber, in site order: the values and the order of operations of the general
+    path, at O(N log N) in all.
+    """
+    N = L * L
+    rank = np.argsort(th, kind="mergesort")
+    ths = th[rank]
+    failing = np.empty(N, dtype=np.int64)
+    order = np.empty(N, dtype=np.int64)
+    sizes = np.empty(N, dtype=np.int64)
+    lifetimes = np.empty(N, dtype=np.int64)
+    stress = np.empty(N, dtype=np.float64)
+    start = np.empty(N, dtype=np.int64)
+    th_left = threshold_sum(th) if stop_when_certain else np.zeros(2)
+    intact = np.ones(N, dtype=np.uint8) if stop_when_certain else np.ones(0, dtype=np.uint8)
+    E = 0.0
+    F = 0.0
+    k = 0            # ths[:k] are broken
+    n_aval = 0
+    n_left = 0
+    max_err = 0.0
+    while k < N:
+        best = ths[k]
+        F += (best - E) * (N - k)
+        E = best
+        stress[n_aval] = F / N
+        start[n_aval] = k
+        size = 0
+        steps = 0
+        k1 = k
+        while k1 < N and ths[k1] <= E:
+            k1 += 1
+        while k1 > k:
+            n_fail = k1 - k
+            steps += 1
+            size += n_fail
+            failing[:n_fail] = np.sort(rank[k:k1])
+            order[k:k1] = failing[:n_fail]
+            load = E          # th_j - m_j + E + far_j, with m_j = th_j and far_j = 0
+            k = k1
+            n_intact = N - k
+            if n_intact == 0:
+                break
+            if stop_when_certain:
+                for a in range(n_fail):
+                    intact[failing[a]] = 0
+                drop_thresholds(th_left, th, failing, n_fail)
+                if certain_catastrophe(F, th_left):
+                    size += n_intact
+                    finish_certain(intact, order, k)
+                    n_left = n_intact
+                    k = N
+                    break
+            c = load / (kmin * n_intact)     # Z_j: kmin * n_intact + 0 (nothing near)
+            for a in range(n_fail):
+                E += c * kmin
+            if check:
+                total = 0.0
+                for i in range(n_intact):
+                    total += E
+                max_err = max(max_err, abs(total - F) / F if F > 0.0 else abs(total))
+            while k1 < N and ths[k1] <= E:
+                k1 += 1
+        sizes[n_aval] = size
+        lifetimes[n_aval] = steps
+        n_aval += 1
+    return (sizes[:n_aval].copy(), lifetimes[:n_aval].copy(), stress[:n_aval].copy(),
+            order, start[:n_aval].copy(), max_err, (0, 0, 0, 0, 0.0, n_left))
+
+
+@njit(cache=True, nogil=True)
 def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T, pmax,
              far_scale, check, endgame=ENDGAME, fft_model=-1, listed=LISTED,
-             stop_when_certain=False):
+             stop_when_certain=False, uniform=True):
     """Simulate one realization to global failure by the fast method (see the module doc).
 
     Same returns as :func:`sim.kernels.run_direct`, and a tuple of counters: (flushes,
@@ -778,8 +857,13 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     and the scaled bound (so that tests run it on small lattices). ``listed``:
     from how few intact fibers on (N / listed) the exact sums and transfers run over a list of
     the intact sites (the same bits either way: 1 always, a huge value never).
+    ``stop_when_certain``: as in :func:`sim.kernels.run_direct`. ``uniform``: a uniform
+    kernel (gamma = 0) runs by :func:`_run_uniform`, the same bits in O(N log N); False runs
+    it by the general path (for tests).
     """
     N = L * L
+    if uniform and far_scale == 0.0 and not np.any(near_w != 0.0):
+        return _run_uniform(th, L, kmin, check, stop_when_certain)
     G = (L + B - 1) // B
     k_group, Tc, kbt, D1, dmin, nbr, nnbr = T
     Gc = (G + k_group - 1) // k_group

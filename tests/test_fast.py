@@ -408,3 +408,30 @@ def test_fast_is_reproducible_bit_for_bit():
     assert a.sigma_c == b.sigma_c
     np.testing.assert_array_equal(a.avalanche_stress, b.avalanche_stress)
     np.testing.assert_array_equal(a.broken, b.broken)
+
+
+@pytest.mark.parametrize("L", [2, 3, 8, 17, 65])
+def test_the_uniform_path_is_the_general_one_bit_for_bit(L):
+    """gamma = 0 runs by its own O(N log N) path (_run_uniform): the same sizes, lifetimes,
+    stresses, failure order and start of every avalanche, bit for bit, as the general path
+    of blocks and candidates, with and without ties, the check mode and the certain stop."""
+    R, B, pmax = fast.default_params(L, 0.0)
+    kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, 0.0, R, B)
+    table = kernel_table(L, 0.0)
+
+    def run(th, check, stop, uniform):
+        return fast.run_fast(th, L, table, kfar, kf_hat, kmin, ndy, ndx, nw, R, B, T, pmax,
+                             far_scale, check, stop_when_certain=stop, uniform=uniform)
+
+    for seed in range(3):
+        for dist in ("weibull", "uniform"):
+            th = sim.draw_thresholds(L, seed, sim.Disorder(dist, 2.0, 1.0, 0.0, 1.0))
+            for t in (th, np.round(th, 1)):                 # rounded: many ties
+                for check in (False, True):
+                    for stop in (False, True):
+                        a, b = run(t, check, stop, True), run(t, check, stop, False)
+                        for x, y in zip(a[:5], b[:5]):
+                            np.testing.assert_array_equal(x, y)
+                        assert a[5] == b[5] and a[6] == b[6]
+                        if not stop:
+                            assert len(a[0]) > 1 or L <= 3     # more than one avalanche
