@@ -36,6 +36,13 @@ class Mutant:
 
 _REMOVE = ('            n_broken = remove_failing(failing, n_fail, thresholds, margin, D, intact, order,\n'
            '                                      n_broken, loads)\n            n_intact -= n_fail\n            if n_intact == 0:\n                break\n')
+_STOP = ('            if stop_when_certain:\n'
+         '                drop_thresholds(th_left, thresholds, failing, n_fail)\n'
+         '                if certain_catastrophe(F, th_left):\n'
+         '                    size += n_intact\n'
+         '                    n_broken = finish_certain(intact, order, n_broken)\n'
+         '                    n_intact = 0\n'
+         '                    break\n')
 _ZLOOP = ('            for a in range(n_fail):\n'
            '                j = failing[a]\n'
            '                if compensated:\n'
@@ -53,7 +60,7 @@ MUTANTS = [
            "z[a] = _intact_sum(ktab, np.ones_like(intact), L, j // L, j % L)",
            ("tests/test_simulate.py", "-k", "matches_reference")),
     Mutant("intact sum before the step's failures are removed", "sim/kernels.py",
-           _REMOVE + _ZLOOP, _ZLOOP + _REMOVE,
+           _REMOVE + _STOP + _ZLOOP, _ZLOOP + _REMOVE + _STOP,
            ("tests/test_simulate.py", "-k", "matches_reference")),
     Mutant("avalanche size not counted", "sim/kernels.py",
            "            steps += 1\n            size += n_fail\n",
@@ -64,9 +71,26 @@ MUTANTS = [
            "            n_intact -= n_fail\n            if n_intact == 0:\n"
            "                size -= n_fail\n                break\n",
            ("tests/test_simulate.py", "-k", "matches_reference")),
+    Mutant("the stop taken short of certain (F over 99 % of the thresholds left)",
+           "sim/kernels.py", "CERTAIN_MARGIN = 1e-8", "CERTAIN_MARGIN = -1e-2",
+           ("tests/test_simulate.py", "-k", "certain")),
+    Mutant("the catastrophic avalanche's size left short at the stop", "sim/kernels.py",
+           "                    size += n_intact\n", "",
+           ("tests/test_simulate.py", "-k", "certain")),
+    Mutant("the certain stop without the step's thresholds", "sim/fast.py",
+           "                drop_thresholds(th_left, th, failing, n_fail)\n"
+           "                if certain_catastrophe(F, th_left):\n"
+           "                    size += n_intact\n                    n_broken =",
+           "                if certain_catastrophe(F, th_left):\n"
+           "                    size += n_intact\n                    n_broken =",
+           ("tests/test_simulate.py", "-k", "certain")),
+    Mutant("gamma = 0's own path adds a step's uniform shares at once", "sim/fast.py",
+           "            for a in range(n_fail):\n                E += c * kmin\n",
+           "            E += n_fail * (c * kmin)\n",
+           ("tests/test_fast.py", "-k", "uniform_path")),
     Mutant("fast method's block bound too low", "sim/fast.py",
-           "bound = np.maximum(bound, 0.0) * (1.0 + _BOUND_SLACK)",
-           "bound = np.maximum(bound, 0.0) * 0.5",
+           "return np.maximum(v, 0.0) * (1.0 + _BOUND_SLACK)",
+           "return np.maximum(v, 0.0) * 0.5",
            ("tests/test_fast.py", "-x")),
     Mutant("thresholds drawn with another transform", "sim/disorder.py",
            "return self.sigma0 * (-np.log1p(-u)) ** (1.0 / self.rho)",
@@ -156,8 +180,9 @@ MUTANTS = [
            'row["m2_over_m1"], row["m2_over_m1_err"] = bootstrap_ratio(m1, m0, n_boot, seed)',
            ("tests/test_analysis.py", "tests/test_estimators.py", "-k", "ratio or moments")),
     Mutant("gamma* from the mean of m2/m1", "analysis/fits.py",
-           "            best = _peak(gammas, np.nanmean(M2, 1) / np.nanmean(M1, 1), half_width)",
-           "            best = _peak(gammas, np.nanmean(M2 / M1, 1), half_width)",
+           "            best = _peak(gammas, np.nanmean(M2, 1) / np.nanmean(M1, 1), half_width, "
+           "window)",
+           "            best = _peak(gammas, np.nanmean(M2 / M1, 1), half_width, window)",
            ("tests/test_estimators.py", "-k", "gamma_star")),
     Mutant("tau's MLE biased by +0.01", "analysis/fits.py",
            '''    return float(minimize_scalar(nll, bounds=_TAU_BOUNDS, method="bounded",
