@@ -70,7 +70,9 @@ MUTANTS = [
            "            n_intact -= n_fail\n            if n_intact == 0:\n                break\n",
            "            n_intact -= n_fail\n            if n_intact == 0:\n"
            "                size -= n_fail\n                break\n",
-           ("tests/test_simulate.py", "-k", "matches_reference")),
+           # simulate stops where the catastrophic avalanche is certain, mostly before its
+           # last step: the runs to the end and the ties (every fiber in one step) reach it
+           ("tests/test_simulate.py", "-k", "matches_reference or ties or invariants")),
     Mutant("the stop taken short of certain (F over 99 % of the thresholds left)",
            "sim/kernels.py", "CERTAIN_MARGIN = 1e-8", "CERTAIN_MARGIN = -1e-2",
            ("tests/test_simulate.py", "-k", "certain")),
