@@ -23,7 +23,8 @@ Both methods stop once the catastrophic avalanche is certain to break every fibe
 ``sim.simulate`` has them (sim.kernels.certain_catastrophe), and "same sequence" compares what
 simulate reports (the avalanches, the lifetimes but the catastrophic one's, the failure order
 up to its start); ``--to-the-end`` runs every realization to the last fiber and compares whole
-processes, as this benchmark did before 2026-12-15 (a baseline of ``--against`` always does).
+processes, as this benchmark did before 2026-12-15 (a baseline of ``--against`` from before
+3f447b5, which cannot stop, always runs to the end).
 ``--fft-error L ...`` measures the flush's error against exact sums at random sites, by the
 route the fast method takes at each L (the constants behind its guard of the intact sums, and
 the pending far field's error beside that of two real transforms; sim/fast.py). ``--check-L
@@ -72,12 +73,13 @@ STOP = [True]
 
 
 def run_fast(th, L, gamma, module=fast):
-    """One realization by ``module``'s fast method, with its own parameters and tables
-    (today's stops as STOP says; a baseline's runs as it did)."""
+    """One realization by ``module``'s fast method, with its own parameters and tables. It
+    stops as STOP says where it can (a baseline from before 3f447b5 runs to the end), so
+    that --against measures the change, not the stop."""
     R, B, pmax, kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = tables_of(L, gamma, module)
     args = (th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B, T, pmax,
             far_scale, False)
-    if module is fast:
+    if "stop_when_certain" in module.run_fast.py_func.__code__.co_varnames:
         return module.run_fast(*args, stop_when_certain=STOP[0])
     return module.run_fast(*args)
 

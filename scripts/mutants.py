@@ -38,7 +38,7 @@ _REMOVE = ('            n_broken = remove_failing(failing, n_fail, thresholds, m
            '                                      n_broken, loads)\n            n_intact -= n_fail\n            if n_intact == 0:\n                break\n')
 _STOP = ('            if stop_when_certain:\n'
          '                drop_thresholds(th_left, thresholds, failing, n_fail)\n'
-         '                if certain_catastrophe(F, th_left):\n'
+         '                if certain_catastrophe(F, th_left, N):\n'
          '                    size += n_intact\n'
          '                    n_broken = finish_certain(intact, order, n_broken)\n'
          '                    n_intact = 0\n'
@@ -74,16 +74,17 @@ MUTANTS = [
            # last step: the runs to the end and the ties (every fiber in one step) reach it
            ("tests/test_simulate.py", "-k", "matches_reference or ties or invariants")),
     Mutant("the stop taken short of certain (F over 99 % of the thresholds left)",
-           "sim/kernels.py", "CERTAIN_MARGIN = 1e-8", "CERTAIN_MARGIN = -1e-2",
+           "sim/kernels.py", "    margin = max(CERTAIN_MARGIN, 4.0 * N * 2.220446049250313e-16)",
+           "    margin = -1e-2",
            ("tests/test_simulate.py", "-k", "certain")),
     Mutant("the catastrophic avalanche's size left short at the stop", "sim/kernels.py",
            "                    size += n_intact\n", "",
            ("tests/test_simulate.py", "-k", "certain")),
     Mutant("the certain stop without the step's thresholds", "sim/fast.py",
            "                drop_thresholds(th_left, th, failing, n_fail)\n"
-           "                if certain_catastrophe(F, th_left):\n"
+           "                if certain_catastrophe(F, th_left, N):\n"
            "                    size += n_intact\n                    n_broken =",
-           "                if certain_catastrophe(F, th_left):\n"
+           "                if certain_catastrophe(F, th_left, N):\n"
            "                    size += n_intact\n                    n_broken =",
            ("tests/test_simulate.py", "-k", "certain")),
     Mutant("gamma = 0's own path adds a step's uniform shares at once", "sim/fast.py",

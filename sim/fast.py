@@ -760,6 +760,13 @@ def _endgame(ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, ord
 
 
 @njit(cache=True, nogil=True)
+def uniform_kernel(far_scale, near_w):
+    """Whether the kernel is the same at every distance (gamma = 0): nothing far (Kfar >= 0
+    sums to 0) and nothing near. :func:`run_fast` then runs :func:`_run_uniform`."""
+    return far_scale == 0.0 and not np.any(near_w != 0.0)
+
+
+@njit(cache=True, nogil=True)
 def _run_uniform(th, L, kmin, check, stop_when_certain):
     """:func:`run_fast` for a uniform kernel (gamma = 0, global load sharing): the same
     process in the same arithmetic, bit for bit, without the blocks and candidates.
@@ -815,7 +822,7 @@ def _run_uniform(th, L, kmin, check, stop_when_certain):
                 for a in range(n_fail):
                     intact[failing[a]] = 0
                 drop_thresholds(th_left, th, failing, n_fail)
-                if certain_catastrophe(F, th_left):
+                if certain_catastrophe(F, th_left, N):
                     size += n_intact
                     finish_certain(intact, order, k)
                     n_left = n_intact
@@ -862,7 +869,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     it by the general path (for tests).
     """
     N = L * L
-    if uniform and far_scale == 0.0 and not np.any(near_w != 0.0):
+    if uniform and uniform_kernel(far_scale, near_w):
         return _run_uniform(th, L, kmin, check, stop_when_certain)
     G = (L + B - 1) // B
     k_group, Tc, kbt, D1, dmin, nbr, nnbr = T
@@ -1005,7 +1012,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 break
             if stop_when_certain:
                 drop_thresholds(th_left, th, failing, n_fail)
-                if certain_catastrophe(F, th_left):
+                if certain_catastrophe(F, th_left, N):
                     size += n_intact
                     n_broken = finish_certain(intact, order, n_broken)
                     n_left = n_intact

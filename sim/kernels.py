@@ -156,8 +156,11 @@ def remove_failing(failing, n_fail, thresholds, margin, D, intact, order, n_brok
 
 
 # An avalanche is certain to break every fiber left once the load they carry, F, exceeds the sum
-# of their thresholds by this much relative (certain_catastrophe): far above the drift of the
-# loads' sum from F that the check mode bounds (1e-10) and the rounding of the running sum.
+# of their thresholds by this much relative (certain_catastrophe), or by 4 N eps where that is
+# more. It stands for the rounding of the computed loads, whose sum can drift from F: at worst
+# about N eps (sum of thresholds + F), under 2 N eps of F where the stop could come; measured
+# far less (8e-16 of F at the stop, 200 sets of thresholds over 150 decades, in review). The
+# running sum of thresholds is compensated: its own error is of order (N eps)^2.
 CERTAIN_MARGIN = 1e-8
 
 
@@ -190,7 +193,7 @@ def drop_thresholds(acc, thresholds, failing, n_fail):
 
 
 @njit(cache=True, nogil=True)
-def certain_catastrophe(F, acc):
+def certain_catastrophe(F, acc, N=0):
     """Whether the running avalanche will break every fiber left, whatever happens next.
 
     Within an avalanche the intact fibers carry F between them (SPEC: load is conserved),
@@ -199,9 +202,12 @@ def certain_catastrophe(F, acc):
     add up to more than the thresholds do), so the avalanche cannot stop until no fiber is
     left: it is the catastrophic one. Nothing after its start is reported (σ_c, the avalanches
     before it, the broken map before it: :func:`sim.simulate`), so the rest of it need not be
-    simulated. ``acc`` is the running threshold sum (:func:`threshold_sum`).
+    simulated. ``acc`` is the running threshold sum (:func:`threshold_sum`), N the number of
+    fibers (the margin, CERTAIN_MARGIN; 0 for the bare constant, as the fast method of
+    3f447b5 to a40a5e7 calls it under ``bench_fast.py --against``).
     """
-    return F * (1.0 - CERTAIN_MARGIN) > acc[0] + acc[1]
+    margin = max(CERTAIN_MARGIN, 4.0 * N * 2.220446049250313e-16)
+    return F * (1.0 - margin) > acc[0] + acc[1]
 
 
 @njit(cache=True, nogil=True)
@@ -295,7 +301,7 @@ def run_direct(ktab, thresholds, L, check, compensated, stop_when_certain=False)
                 break
             if stop_when_certain:
                 drop_thresholds(th_left, thresholds, failing, n_fail)
-                if certain_catastrophe(F, th_left):
+                if certain_catastrophe(F, th_left, N):
                     size += n_intact
                     n_broken = finish_certain(intact, order, n_broken)
                     n_intact = 0

@@ -234,7 +234,8 @@ def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check
     thresholds : array of N floats, optional
         Explicit thresholds sigma_th,i >= 0 in site order ``i = y*L + x``; overrides the draw.
     check : bool
-        Verify load conservation after every parallel step (slower); raises RuntimeError if
+        Verify load conservation after every parallel step it runs (slower; the steps of the
+        catastrophic avalanche after its outcome is certain are not run); raises RuntimeError if
         the total load of the intact fibers drifts from F by more than 1e-10 relative. With
         the fast method, also check every deferred fiber exactly against its bound (much
         slower: for tests).

@@ -420,9 +420,16 @@ def test_the_uniform_path_is_the_general_one_bit_for_bit(L):
     table = kernel_table(L, 0.0)
 
     def run(th, check, stop, uniform):
+        if uniform:
+            return fast._run_uniform(th, L, kmin, check, stop)
         return fast.run_fast(th, L, table, kfar, kf_hat, kmin, ndy, ndx, nw, R, B, T, pmax,
-                             far_scale, check, stop_when_certain=stop, uniform=uniform)
+                             far_scale, check, stop_when_certain=stop, uniform=False)
 
+    assert fast.uniform_kernel(far_scale, nw)          # run_fast takes the path at gamma = 0
+    for gamma in (1e-3, 1.0, 9.0):                     # and nowhere else
+        R1, B1, _ = fast.default_params(L, gamma)
+        tables = fast.fast_tables(L, gamma, R1, B1)
+        assert not fast.uniform_kernel(tables[3], tables[6])
     for seed in range(3):
         for dist in ("weibull", "uniform"):
             th = sim.draw_thresholds(L, seed, sim.Disorder(dist, 2.0, 1.0, 0.0, 1.0))
