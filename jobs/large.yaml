@@ -1,12 +1,12 @@
 # Beyond the paper: L up to 2049, where the crossover in gamma can be located more precisely
 # than the paper could ("limited precision of calculations" at L <= 257). Every size here
 # runs the fast method (method: auto takes it from L = 65 up; see bench/README.md). One core
-# of a 2-core Intel Xeon takes about 22 s for a realization at L = 1025 and up to 13 minutes
-# at L = 2049 (9 s at gamma = 0, about 4 minutes at gamma = 2.2, 13 at gamma = 9), so the
-# 2049 row alone is about 4 core-hours: a cluster's job (`fbm-campaign plan jobs/large.yaml`
-# for the estimate; its cost model is a little high at 2049 and high at 1025).
-# L = 4097 is not here: a realization there took 51 minutes at gamma = 2.2 and 3.2 GiB
-# (bench/README.md), so a row of 4 realizations at 14 gammas is a few core-days.
+# of a 2-core Intel Xeon takes about 18 s for a realization at L = 1025 and up to about 3
+# minutes at L = 2049 (1.4 s at gamma = 0, 1.6 minutes at gamma = 3, 3 at gamma = 1, 2.2 and
+# 9), so the 2049 row alone is about 2.5 core-hours: a cluster's job (`fbm-campaign plan
+# jobs/large.yaml` for the estimate; its cost model is high at 1025 and 2049).
+# L = 4097 is not here: a realization there took 32 minutes at gamma = 2.2 and 2.8 GiB
+# (bench/README.md), so a row of 4 realizations at 14 gammas is about a core-day.
 #
 #   sbatch jobs/slurm.sbatch jobs/large.yaml
 name: large
