@@ -159,8 +159,9 @@ def remove_failing(failing, n_fail, thresholds, margin, D, intact, order, n_brok
 # of their thresholds by this much relative (certain_catastrophe), or by 4 N eps where that is
 # more. It stands for the rounding of the computed loads, whose sum can drift from F: at worst
 # about N eps (sum of thresholds + F), under 2 N eps of F where the stop could come; measured
-# far less (8e-16 of F at the stop, 200 sets of thresholds over 150 decades, in review). The
-# running sum of thresholds is compensated: its own error is of order (N eps)^2.
+# far less (8e-16 of F at the stop in a review's emulation of the direct method at gamma = 0,
+# 200 sets of thresholds over 150 decades). The running sum of thresholds is compensated: its
+# own error is of order (N eps)^2.
 CERTAIN_MARGIN = 1e-8
 
 
