@@ -186,9 +186,7 @@ def fft_error(args):
         for gamma in (0.5, 2.2, 4.0):
             kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, gamma, 8, 64)
             k_full = fast.full_spectrum(kf_hat, L) if large else np.empty((0, 0))
-            h = L // 2 + 1
-            fold = np.minimum(np.arange(L), L - np.arange(L))
-            grid = kfar.reshape(h, h)[fold[:, None], fold[None, :]]
+            grid = fast.kfar_grid(kfar, L)
             errs, scaled, scaled_real, merr, merr_real = [], [], [], [], []
             for broken in (0.1, 0.5, 0.95, 0.995):
                 intact = (rng.random(N) > broken).astype(np.uint8)

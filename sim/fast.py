@@ -173,6 +173,14 @@ def _unpack(z, inv, m, zbase):
         zbase[i] = w.imag
 
 
+def kfar_grid(kfar, L):
+    """Kfar on the whole L x L torus, grid[dy, dx], from its folded quarter ``kfar`` (the
+    table of :func:`fast_tables`): for tests and benchmarks."""
+    h = L // 2 + 1
+    fold = np.minimum(np.arange(L), L - np.arange(L))
+    return kfar.reshape(h, h)[fold[:, None], fold[None, :]]
+
+
 @njit(cache=True, nogil=True)
 def full_spectrum(kf_hat, L):
     """Kfar's whole L x L spectrum from its half, ``kf_hat`` (scipy's rfft2): the real parts

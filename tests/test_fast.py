@@ -266,9 +266,7 @@ def test_one_complex_flush_is_the_two_real_ones(L):
     rng = np.random.default_rng(L)
     kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, 2.2, 2, 3)
     k_full = fast.full_spectrum(kf_hat, L)
-    h = L // 2 + 1
-    fold = np.minimum(np.arange(L), L - np.arange(L))
-    grid = kfar.reshape(h, h)[fold[:, None], fold[None, :]]
+    grid = fast.kfar_grid(kfar, L)
     np.testing.assert_allclose(k_full, np.fft.fft2(grid).real, rtol=0, atol=1e-14 * far_scale)
     np.testing.assert_array_equal(k_full[:, 1:], k_full[:, :0:-1])      # Kfar is even
     dense = [np.roll(grid, (y, x), (0, 1)).reshape(N) for y in range(L) for x in range(L)]
