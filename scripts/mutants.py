@@ -37,10 +37,11 @@ class Mutant:
 _REMOVE = ('            n_broken = remove_failing(failing, n_fail, thresholds, margin, D, intact, order,\n'
            '                                      n_broken, loads)\n            n_intact -= n_fail\n            if n_intact == 0:\n                break\n')
 _STOP = ('            if stop_when_certain:\n'
-         '                drop_thresholds(th_left, thresholds, failing, n_fail)\n'
-         '                if certain_catastrophe(F, th_left, N):\n'
-         '                    size += n_intact\n'
-         '                    n_broken = finish_certain(intact, order, n_broken)\n'
+         '                left = stop_if_certain(F, th_left, thresholds, failing, n_fail, intact, order,\n'
+         '                                       n_broken)\n'
+         '                if left:\n'
+         '                    size += left\n'
+         '                    n_broken += left\n'
          '                    n_intact = 0\n'
          '                    break\n')
 _ZLOOP = ('            for a in range(n_fail):\n'
@@ -78,14 +79,14 @@ MUTANTS = [
            "    margin = -1e-2",
            ("tests/test_simulate.py", "-k", "certain")),
     Mutant("the catastrophic avalanche's size left short at the stop", "sim/kernels.py",
-           "                    size += n_intact\n", "",
+           "                    size += left\n                    n_broken += left\n"
+           "                    n_intact = 0\n",
+           "                    n_broken += left\n                    n_intact = 0\n",
            ("tests/test_simulate.py", "-k", "certain")),
-    Mutant("the certain stop without the step's thresholds", "sim/fast.py",
-           "                drop_thresholds(th_left, th, failing, n_fail)\n"
-           "                if certain_catastrophe(F, th_left, N):\n"
-           "                    size += n_intact\n                    n_broken =",
-           "                if certain_catastrophe(F, th_left, N):\n"
-           "                    size += n_intact\n                    n_broken =",
+    Mutant("the certain stop without the step's thresholds", "sim/kernels.py",
+           "    drop_thresholds(acc, thresholds, failing, n_fail)\n"
+           "    if not certain_catastrophe(",
+           "    if not certain_catastrophe(",
            ("tests/test_simulate.py", "-k", "certain")),
     Mutant("gamma = 0's own path adds a step's uniform shares at once", "sim/fast.py",
            "            for a in range(n_fail):\n                E += c * kmin\n",

@@ -70,8 +70,8 @@ import scipy.fft
 from numba import njit, objmode
 
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
-                      certain_catastrophe, distance_grid, drop_thresholds, finish_certain,
-                      kernel_table, remove_failing, threshold_sum)
+                      distance_grid, kernel_table, remove_failing, stop_if_certain,
+                      threshold_sum)
 
 # simulate(method="auto") runs the fast method from this size up (bench/bench_fast.py).
 AUTO_MIN_L = 65
@@ -829,11 +829,10 @@ def _run_uniform(th, L, kmin, check, stop_when_certain):
             if stop_when_certain:
                 for a in range(n_fail):
                     intact[failing[a]] = 0
-                drop_thresholds(th_left, th, failing, n_fail)
-                if certain_catastrophe(F, th_left, N):
-                    size += n_intact
-                    finish_certain(intact, order, k)
-                    n_left = n_intact
+                left = stop_if_certain(F, th_left, th, failing, n_fail, intact, order, k)
+                if left:
+                    size += left
+                    n_left = left
                     k = N
                     break
             c = load / (kmin * n_intact)     # Z_j: kmin * n_intact + 0 (nothing near)
@@ -1019,11 +1018,11 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             if n_intact == 0:
                 break
             if stop_when_certain:
-                drop_thresholds(th_left, th, failing, n_fail)
-                if certain_catastrophe(F, th_left, N):
-                    size += n_intact
-                    n_broken = finish_certain(intact, order, n_broken)
-                    n_left = n_intact
+                left = stop_if_certain(F, th_left, th, failing, n_fail, intact, order, n_broken)
+                if left:
+                    size += left
+                    n_broken += left
+                    n_left = left
                     n_intact = 0
                     break
             if has_far and n_intact * endgame <= N:

@@ -223,6 +223,19 @@ def finish_certain(intact, order, n_broken):
 
 
 @njit(cache=True, nogil=True)
+def stop_if_certain(F, acc, thresholds, failing, n_fail, intact, order, n_broken):
+    """The certain stop, after a step's fibers failing[:n_fail] are out of ``intact``: takes
+    their thresholds out of the running sum ``acc``, and where the avalanche is now certain to
+    break every fiber left (:func:`certain_catastrophe`) lists those in ``order`` after the
+    n_broken broken ones (:func:`finish_certain`). Returns how many it listed, 0 where the
+    avalanche is not certain yet."""
+    drop_thresholds(acc, thresholds, failing, n_fail)
+    if not certain_catastrophe(F, acc, intact.shape[0]):
+        return 0
+    return finish_certain(intact, order, n_broken) - n_broken
+
+
+@njit(cache=True, nogil=True)
 def run_direct(ktab, thresholds, L, check, compensated, stop_when_certain=False):
     """Simulate one realization to global failure by the direct method (SPEC, exactly).
 
@@ -301,10 +314,11 @@ def run_direct(ktab, thresholds, L, check, compensated, stop_when_certain=False)
             if n_intact == 0:
                 break
             if stop_when_certain:
-                drop_thresholds(th_left, thresholds, failing, n_fail)
-                if certain_catastrophe(F, th_left, N):
-                    size += n_intact
-                    n_broken = finish_certain(intact, order, n_broken)
+                left = stop_if_certain(F, th_left, thresholds, failing, n_fail, intact, order,
+                                       n_broken)
+                if left:
+                    size += left
+                    n_broken += left
                     n_intact = 0
                     break
             for a in range(n_fail):
