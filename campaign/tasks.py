@@ -1,6 +1,7 @@
 """Tasks of a campaign: the (gamma, L, realization) grid, stable identities, seeds, cost model."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,8 +12,12 @@ import sim
 # Direct method: seconds = C0 + C2 * N**2 (3.2 s at L = 257, 0.22 s at L = 129).
 COST_C0 = 0.02
 COST_C2 = 7.4e-10
-# Fast method: seconds = C0 + C15 * N**1.5 (fitted to bench_fast.py at L = 129 ... 1025).
-COST_C15 = 4.0e-8
+# Fast method: seconds = C0 + the time measured at the sizes below (sim.simulate, the slowest
+# of gamma = 1, 2.2, 3 and 9; bench/README.md, "The cost model"), a power of N between two of
+# them and beyond the ends that of the nearest two. Its cost grows faster than N^1.5 past the
+# caches (x10 per doubling of L above 513), so a single power would err by 2 to 3 times.
+FAST_SECONDS = ((65, 0.011), (129, 0.055), (257, 0.36), (513, 1.9), (1025, 18.1), (2049, 192.0),
+                (4097, 1945.0))
 
 
 @dataclass(frozen=True, order=True)
@@ -118,16 +123,27 @@ def expected_cost(Ls, method="auto") -> float:
 def expected_seconds(L, method="auto") -> float:
     """Estimated wall time of one task at size L on one core of the reference machine, by the
     algorithm ``method`` resolves to at that size (``sim.resolve_method``)."""
-    N = float(L) * float(L)
     if sim.resolve_method(int(L), 1.0, method) == "fast":
-        return COST_C0 + COST_C15 * N ** 1.5
+        return COST_C0 + fast_seconds(L)
+    N = float(L) * float(L)
     return COST_C0 + COST_C2 * N * N
+
+
+def fast_seconds(L) -> float:
+    """The fast method's measured seconds at size L (FAST_SECONDS), a power of N between the
+    two sizes around L, or beyond the ends that of the two nearest."""
+    sizes = [size for size, _ in FAST_SECONDS]
+    k = min(max(int(np.searchsorted(sizes, L)), 1), len(sizes) - 1)
+    (L0, t0), (L1, t1) = FAST_SECONDS[k - 1], FAST_SECONDS[k]
+    power = math.log(t1 / t0) / math.log(L1 / L0)      # of L, twice that of N
+    return t0 * (L / L0) ** power
 
 
 def cost_model_text(method="auto") -> str:
     """The cost model in words, for reports."""
     direct = f"{COST_C0:g} s + {COST_C2:.2g} s x N^2"
-    fast = f"{COST_C0:g} s + {COST_C15:.2g} s x N^1.5"
+    fast = (f"{COST_C0:g} s + the time measured at L = {FAST_SECONDS[0][0]} to "
+            f"{FAST_SECONDS[-1][0]}, e.g. {fast_seconds(1025):.3g} s at L = 1025")
     if method == "direct":
         return f"direct method, {direct}"
     if method == "fast":

@@ -4,7 +4,8 @@
 # realizations per L aim at gamma*(L) to within 0.02 (the thresholds are common to every gamma
 # of a realization); measured: 0.023 at L = 129 and 257, 0.015 at 513, 0.012 at 1025. The
 # fast method at every size, no stress sequences. About 70 minutes on two idle cores (2
-# workers; the plan's cost model says more, see docs/CROSSOVER.md):
+# workers) when it was run (docs/CROSSOVER.md); the fast method is faster since, and the
+# plan's cost model now says 1.45 core-hours:
 #
 #   fbm-campaign plan jobs/crossover.yaml
 #   mpiexec -n 3 fbm-campaign run jobs/crossover.yaml

@@ -287,6 +287,26 @@ def test_failed_task_recorded_then_retried(tmp_path, store, reference):
         assert set(f["tasks"]["error"][:].tolist()) == {b""}   # no stale error after a retry
 
 
+def test_the_fast_cost_model_runs_through_its_measurements():
+    """The fast method's cost model gives the seconds measured at each size it lists, a power
+    of L between two of them (the geometric mean at the geometric mean), and beyond the ends
+    the power of the nearest two; the direct method's stays C0 + C2 N^2."""
+    from campaign.tasks import (COST_C0, COST_C2, FAST_SECONDS, expected_seconds,
+                                fast_seconds)
+    for L, t in FAST_SECONDS:
+        assert fast_seconds(L) == pytest.approx(t, rel=1e-12)
+        assert expected_seconds(L, "fast") == pytest.approx(COST_C0 + t, rel=1e-12)
+    for (L0, t0), (L1, t1) in zip(FAST_SECONDS, FAST_SECONDS[1:]):
+        assert t0 < fast_seconds((L0 + L1) // 2) < t1
+        assert fast_seconds((L0 * L1) ** 0.5) == pytest.approx((t0 * t1) ** 0.5, rel=1e-12)
+    for (L0, t0), (L1, t1), L in (FAST_SECONDS[-2:] + (2 * FAST_SECONDS[-1][0],),
+                                  FAST_SECONDS[:2] + (FAST_SECONDS[0][0] // 2,)):
+        power = np.log(t1 / t0) / np.log(L1 / L0)
+        assert fast_seconds(L) == pytest.approx(t1 * (L / L1) ** power, rel=1e-12)
+    assert expected_seconds(2049, "auto") == expected_seconds(2049, "fast")
+    assert expected_seconds(257, "direct") == pytest.approx(COST_C0 + COST_C2 * 257.0 ** 4)
+
+
 def test_plan_status_verify(tmp_path):
     spec = write_spec(str(tmp_path))
     p = run_campaign_cli("plan", spec, check=0)
