@@ -32,9 +32,11 @@ the pending far field's error beside that of two real transforms; sim/fast.py). 
 for every ``--gamma`` on three seeds (15 to 25 minutes).
 """
 import argparse
+import atexit
 import importlib.util
 import math
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -93,7 +95,9 @@ def fast_at(rev):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     text = subprocess.run(["git", "-C", root, "show", f"{rev}:sim/fast.py"], check=True,
                           capture_output=True, text=True).stdout
-    path = os.path.join(tempfile.mkdtemp(prefix="bench_fast_"), "fast_baseline.py")
+    folder = tempfile.mkdtemp(prefix="bench_fast_")
+    atexit.register(shutil.rmtree, folder, True)     # the copy and its numba cache
+    path = os.path.join(folder, "fast_baseline.py")
     with open(path, "w") as f:
         f.write(text.replace("from .kernels import", "from sim.kernels import"))
     spec = importlib.util.spec_from_file_location("fast_baseline", path)
