@@ -96,6 +96,12 @@ MUTANTS = [
            "return np.maximum(v, 0.0) * (1.0 + _BOUND_SLACK)",
            "return np.maximum(v, 0.0) * 0.5",
            ("tests/test_fast.py", "-x")),
+    # (one that lets a NaN through corrupts the heap: pytest aborts, which the table calls
+    # broken, not caught)
+    Mutant("the kernels' threshold guard lets a negative one through", "sim/kernels.py",
+           "        if not 0.0 <= th[i] <= THRESHOLD_MAX:",
+           "        if not -1.0 <= th[i] <= THRESHOLD_MAX:",
+           ("tests/test_fast.py", "-k", "refuse")),
     Mutant("thresholds drawn with another transform", "sim/disorder.py",
            "return self.sigma0 * (-np.log1p(-u)) ** (1.0 / self.rho)",
            "return self.sigma0 * (-np.log(u + 1e-300)) ** (1.0 / self.rho)",
@@ -116,6 +122,10 @@ MUTANTS = [
            "    counts = [spec.realizations_at(Lv) for Lv in spec.Ls]",
            "    counts = [spec.realizations for Lv in spec.Ls]",
            ("tests/test_disorder.py", "-k", "realizations_per_L")),
+    Mutant("the fast cost model's first segment not clamped", "campaign/tasks.py",
+           "k = min(max(int(np.searchsorted(sizes, L)), 1), len(sizes) - 1)",
+           "k = min(int(np.searchsorted(sizes, L)), len(sizes) - 1)",
+           ("tests/test_campaign.py", "-k", "cost_model")),
     Mutant("task seed derivation changed", "campaign/tasks.py",
            "SeedSequence([master_seed, L, realization])",
            "SeedSequence([master_seed, realization, L])",

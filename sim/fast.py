@@ -70,8 +70,8 @@ import scipy.fft
 from numba import njit, objmode
 
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
-                      distance_grid, kernel_table, remove_failing, stop_if_certain,
-                      threshold_sum)
+                      check_thresholds, distance_grid, kernel_table, remove_failing,
+                      stop_if_certain, threshold_sum)
 
 # simulate(method="auto") runs the fast method from this size up (bench/bench_fast.py).
 AUTO_MIN_L = 65
@@ -788,6 +788,7 @@ def _run_uniform(th, L, kmin, check, stop_when_certain):
     path, at O(N log N) in all.
     """
     N = L * L
+    check_thresholds(th, L)
     rank = np.argsort(th, kind="mergesort")
     ths = th[rank]
     failing = np.empty(N, dtype=np.int64)
@@ -876,6 +877,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     it by the general path (for tests).
     """
     N = L * L
+    check_thresholds(th, L)
     if uniform and uniform_kernel(far_scale, near_w):
         return _run_uniform(th, L, kmin, check, stop_when_certain)
     G = (L + B - 1) // B

@@ -18,6 +18,8 @@ bit-for-bit identical on every IEEE-754 machine, whatever its vector width.
 import numpy as np
 from numba import njit
 
+from .disorder import THRESHOLD_MAX
+
 _LANES = 8  # independent partial sums per row: ILP for the reduction, fixed order for rounding
 
 
@@ -236,6 +238,20 @@ def stop_if_certain(F, acc, thresholds, failing, n_fail, intact, order, n_broken
 
 
 @njit(cache=True, nogil=True)
+def check_thresholds(th, L):
+    """The kernels' own guard, for their direct callers (:func:`sim.simulate` checks first,
+    naming the site): one threshold per site, each finite, >= 0 and <= THRESHOLD_MAX. A NaN
+    fails every comparison, so a run would never find it over its load and would write past
+    its arrays."""
+    if th.size != L * L:
+        raise ValueError("thresholds must hold one value per site, L * L")
+    for i in range(th.size):
+        if not 0.0 <= th[i] <= THRESHOLD_MAX:
+            raise ValueError("thresholds must be finite, >= 0 and <= THRESHOLD_MAX "
+                             "(sim.simulate names the site)")
+
+
+@njit(cache=True, nogil=True)
 def run_direct(ktab, thresholds, L, check, compensated, stop_when_certain=False):
     """Simulate one realization to global failure by the direct method (SPEC, exactly).
 
@@ -273,6 +289,7 @@ def run_direct(ktab, thresholds, L, check, compensated, stop_when_certain=False)
         With ``check``: the largest |sum of intact loads - F| / F seen after any step; else 0.
     """
     N = L * L
+    check_thresholds(thresholds, L)
     margin = thresholds.copy()
     intact = np.ones(N, dtype=np.uint8)
     rowmin = np.empty(L, dtype=np.float64)

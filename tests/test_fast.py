@@ -440,3 +440,33 @@ def test_the_uniform_path_is_the_general_one_bit_for_bit(L):
                         assert a[5] == b[5] and a[6] == b[6]
                         if not stop:
                             assert len(a[0]) > 1 or L <= 3     # more than one avalanche
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -1e-300, 2e100])
+def test_the_kernels_refuse_a_threshold_they_cannot_run(bad):
+    """run_direct, run_fast and gamma = 0's own path refuse a threshold that is not finite,
+    below 0 or above THRESHOLD_MAX, and thresholds not one per site. sim.simulate checks
+    first; this is for their direct callers: a NaN made the fast method write past its
+    arrays (heap corruption) and the direct method report a run with a fiber never broken."""
+    L = 11
+    good = sim.weibull_thresholds(L, 2.0, seed=3)
+    th = good.copy()
+    th[57] = bad
+    for gamma in (0.0, 2.2):
+        with pytest.raises(ValueError, match="finite, >= 0 and <= THRESHOLD_MAX"):
+            run_direct(kernel_table(L, gamma), th, L, False, False)
+        with pytest.raises(ValueError, match="finite, >= 0 and <= THRESHOLD_MAX"):
+            _run_fast(th, L, gamma)
+    with pytest.raises(ValueError, match="finite, >= 0 and <= THRESHOLD_MAX"):
+        fast._run_uniform(th, L, 1.0 / (L * L - 1), False, False)
+    for gamma in (0.0, 2.2):
+        with pytest.raises(ValueError, match="one value per site"):
+            run_direct(kernel_table(L, gamma), good[:-1], L, False, False)
+        with pytest.raises(ValueError, match="one value per site"):
+            _run_fast(good[:-1], L, gamma)
+    # the bounds themselves are fine
+    edge = good.copy()
+    edge[[3, 4]] = 0.0, sim.disorder.THRESHOLD_MAX
+    for gamma in (0.0, 2.2):
+        d = run_direct(kernel_table(L, gamma), edge, L, False, False)
+        _assert_same_process(_run_fast(edge, L, gamma), d)
