@@ -96,7 +96,8 @@ def fast_at(rev):
     text = subprocess.run(["git", "-C", root, "show", f"{rev}:sim/fast.py"], check=True,
                           capture_output=True, text=True).stdout
     folder = tempfile.mkdtemp(prefix="bench_fast_")
-    atexit.register(shutil.rmtree, folder, True)     # the copy and its numba cache
+    atexit.register(shutil.rmtree, folder, True)   # the copy, and its numba cache where that
+    # stays beside it (sim/_cache.py may move it); a kill skips this
     path = os.path.join(folder, "fast_baseline.py")
     with open(path, "w") as f:
         f.write(text.replace("from .kernels import", "from sim.kernels import"))

@@ -12,10 +12,11 @@ import sim
 # Direct method: seconds = C0 + C2 * N**2 (3.2 s at L = 257, 0.22 s at L = 129).
 COST_C0 = 0.02
 COST_C2 = 7.4e-10
-# Fast method: seconds = C0 + the time measured at the sizes below (sim.simulate, the slowest
-# of gamma = 1, 2.2, 3 and 9; bench/README.md, "The cost model"), a power of N between two of
-# them and beyond the ends that of the nearest two. Its cost grows faster than N^1.5 past the
-# caches (x10 per doubling of L above 513), so a single power would err by 2 to 3 times.
+# Fast method: seconds = C0 + the time measured at the sizes below (the slowest of gamma = 1,
+# 2.2, 3 and 9, rounded up, by sim.simulate or bench_fast.py, whichever said more; bench/
+# README.md, "The cost model"), a power of N between two of them and beyond the ends that of
+# the nearest two. Its cost grows faster than N^1.5 past the caches (x10 per doubling of L
+# above 513): the single power it had (0.02 s + 4e-8 s x N^1.5) was up to 2.8 times high.
 FAST_SECONDS = ((65, 0.011), (129, 0.055), (257, 0.36), (513, 1.9), (1025, 18.1), (2049, 192.0),
                 (4097, 1945.0))
 

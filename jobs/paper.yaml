@@ -1,6 +1,6 @@
 # The grid of Hidalgo, Moreno, Kun & Herrmann, PRE 65, 046148 (2002): L = 33 ... 257,
 # gamma from 0 to 9, dense between 1.5 and 3, 50 realizations each.
-# About 0.3 core-hours with method auto, the default (1.1 with the direct method alone):
+# About 0.16 core-hours with method auto, the default (1.1 with the direct method alone):
 # `fbm-campaign plan jobs/paper.yaml`.
 #
 #   sbatch jobs/slurm.sbatch jobs/paper.yaml

@@ -5,7 +5,7 @@
 #   make repro      # runs it under mpiexec -n 3, then makes the figures in repro-figures/
 name: repro
 # The direct method, as in the run docs/REPRODUCTION.md reports: `make repro` gives its table
-# digit for digit. (With method: auto the cost model gives about a quarter of the time, and the
+# digit for digit. (With method: auto the cost model gives about a seventh of the time, and the
 # results agree up to the rounding of the fast method.)
 method: direct
 output: repro.h5

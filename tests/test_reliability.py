@@ -445,7 +445,7 @@ def test_broken_pipe_is_quiet(tmp_path):
 def test_huge_spec_plans_in_seconds_and_asks_before_running(tmp_path):
     spec = tmp_path / "t.yaml"
     spec.write_text("name: t\noutput: t.h5\nseed: 1\n"
-                    "grid: {gamma: {start: 0.0, stop: 9.99, step: 0.01}, L: [257], "
+                    "grid: {gamma: {start: 0.0, stop: 9.99, step: 0.01}, L: [513], "
                     "realizations: 1000}\nrecord: {maps: 0, stress: false}\n")   # 10^6 tasks
     t0 = time.time()
     p = run_campaign_cli("plan", str(spec), check=0)
