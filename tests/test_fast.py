@@ -446,8 +446,9 @@ def test_the_uniform_path_is_the_general_one_bit_for_bit(L):
 def test_the_kernels_refuse_a_threshold_they_cannot_run(bad):
     """run_direct, run_fast and gamma = 0's own path refuse a threshold that is not finite,
     below 0 or above THRESHOLD_MAX, and thresholds not one per site. sim.simulate checks
-    first; this is for their direct callers: a NaN made the fast method write past its
-    arrays (heap corruption) and the direct method report a run with a fiber never broken."""
+    first; this is for their direct callers: a NaN made both methods write past their
+    arrays (heap corruption or a segfault; the direct method first reported avalanches of
+    2684 fibers in all at L = 17, N = 289)."""
     L = 11
     good = sim.weibull_thresholds(L, 2.0, seed=3)
     th = good.copy()
