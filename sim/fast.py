@@ -70,8 +70,8 @@ import scipy.fft
 from numba import njit, objmode
 
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
-                      check_thresholds, distance_grid, kernel_table, remove_failing,
-                      stop_if_certain, threshold_sum)
+                      check_thresholds, distance_grid, kernel_table, new_records,
+                      remove_failing, stop_if_certain, threshold_sum, trimmed)
 
 # simulate(method="auto") runs the fast method from this size up (bench/bench_fast.py).
 AUTO_MIN_L = 65
@@ -792,11 +792,7 @@ def _run_uniform(th, L, kmin, check, stop_when_certain):
     rank = np.argsort(th, kind="mergesort")
     ths = th[rank]
     failing = np.empty(N, dtype=np.int64)
-    order = np.empty(N, dtype=np.int64)
-    sizes = np.empty(N, dtype=np.int64)
-    lifetimes = np.empty(N, dtype=np.int64)
-    stress = np.empty(N, dtype=np.float64)
-    start = np.empty(N, dtype=np.int64)
+    order, sizes, lifetimes, stress, start = new_records(N)
     th_left = threshold_sum(th) if stop_when_certain else np.zeros(2)
     intact = np.ones(N, dtype=np.uint8) if stop_when_certain else np.ones(0, dtype=np.uint8)
     E = 0.0
@@ -849,8 +845,8 @@ def _run_uniform(th, L, kmin, check, stop_when_certain):
         sizes[n_aval] = size
         lifetimes[n_aval] = steps
         n_aval += 1
-    return (sizes[:n_aval].copy(), lifetimes[:n_aval].copy(), stress[:n_aval].copy(),
-            order, start[:n_aval].copy(), max_err, (0, 0, 0, 0, 0.0, n_left))
+    return trimmed(sizes, lifetimes, stress, order, start, n_aval) + (
+        max_err, (0, 0, 0, 0, 0.0, n_left))
 
 
 @njit(cache=True, nogil=True)
@@ -922,11 +918,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     near_off = near_dy * L + near_dx   # a near site of a fiber R or more from every edge
     failing = np.empty(N, dtype=np.int64)
     loads = np.empty(N, dtype=np.float64)
-    order = np.empty(N, dtype=np.int64)
-    sizes = np.empty(N, dtype=np.int64)
-    lifetimes = np.empty(N, dtype=np.int64)
-    stress = np.empty(N, dtype=np.float64)
-    start = np.empty(N, dtype=np.int64)
+    order, sizes, lifetimes, stress, start = new_records(N)
     nn = near_w.shape[0]
     scaled = L > _FFT_LARGE_L if fft_model < 0 else fft_model == 1
     # the sizes above _FFT_LARGE_L flush both maps in one complex transform (_flush_py)
@@ -1192,9 +1184,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
         sizes[n_aval] = size
         lifetimes[n_aval] = steps
         n_aval += 1
-    return (sizes[:n_aval].copy(), lifetimes[:n_aval].copy(), stress[:n_aval].copy(),
-            order, start[:n_aval].copy(), max_err,
-            (n_flush, n_exact, n_xfer, n_bad, max_zerr, n_left))
+    return trimmed(sizes, lifetimes, stress, order, start, n_aval) + (
+        max_err, (n_flush, n_exact, n_xfer, n_bad, max_zerr, n_left))
 
 
 # ---------------------------------------------------------------------------- set-up

@@ -238,6 +238,23 @@ def stop_if_certain(F, acc, thresholds, failing, n_fail, intact, order, n_broken
 
 
 @njit(cache=True, nogil=True)
+def new_records(N):
+    """What every kernel records of a realization, room for N of each: the failure order,
+    and by avalanche its size, lifetime, stress and start (:func:`trimmed` cuts them)."""
+    return (np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64),
+            np.empty(N, dtype=np.int64), np.empty(N, dtype=np.float64),
+            np.empty(N, dtype=np.int64))
+
+
+@njit(cache=True, nogil=True)
+def trimmed(sizes, lifetimes, stress, order, start, n_aval):
+    """The records of :func:`new_records` as the kernels return them: the n_aval avalanches'
+    sizes, lifetimes, stresses, the whole failure order and the avalanches' starts."""
+    return (sizes[:n_aval].copy(), lifetimes[:n_aval].copy(), stress[:n_aval].copy(), order,
+            start[:n_aval].copy())
+
+
+@njit(cache=True, nogil=True)
 def check_thresholds(th, L):
     """The kernels' own guard, for their direct callers (:func:`sim.simulate` checks first,
     naming the site): one threshold per site, each finite, >= 0 and <= THRESHOLD_MAX. A NaN
@@ -296,11 +313,7 @@ def run_direct(ktab, thresholds, L, check, compensated, stop_when_certain=False)
     failing = np.empty(N, dtype=np.int64)
     loads = np.empty(N, dtype=np.float64)
     z = np.empty(N, dtype=np.float64)
-    order = np.empty(N, dtype=np.int64)
-    sizes = np.empty(N, dtype=np.int64)
-    lifetimes = np.empty(N, dtype=np.int64)
-    stress = np.empty(N, dtype=np.float64)
-    start = np.empty(N, dtype=np.int64)
+    order, sizes, lifetimes, stress, start = new_records(N)
 
     D = 0.0          # drive offset: total external load added per intact fiber
     F = 0.0          # total load carried by the intact fibers
@@ -359,8 +372,7 @@ def run_direct(ktab, thresholds, L, check, compensated, stop_when_certain=False)
         sizes[n_aval] = size
         lifetimes[n_aval] = steps
         n_aval += 1
-    return (sizes[:n_aval].copy(), lifetimes[:n_aval].copy(), stress[:n_aval].copy(),
-            order, start[:n_aval].copy(), max_err)
+    return trimmed(sizes, lifetimes, stress, order, start, n_aval) + (max_err,)
 
 
 def kernel_table(L, gamma):
