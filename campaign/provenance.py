@@ -44,7 +44,8 @@ def versions() -> dict:
         import mpi4py
         from mpi4py import MPI
         out["mpi4py_version"] = mpi4py.__version__
-        out["mpi_library"] = MPI.Get_library_version().strip().splitlines()[0]
+        # Open MPI's string ends in a NUL, which HDF5's variable-length strings refuse
+        out["mpi_library"] = MPI.Get_library_version().split("\0")[0].strip().splitlines()[0]
     except ImportError:
         out["mpi4py_version"] = "not installed"
         out["mpi_library"] = "none"

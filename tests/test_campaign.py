@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 
 import h5py
 import numpy as np
@@ -15,6 +16,8 @@ import pytest
 
 import sim
 from campaign.manifest import read_events
+from campaign.run import _root_attrs
+from campaign.spec import load_spec
 from campaign.store import DONE, FAILED, hist_capacity, sparse_histogram
 from conftest import (assert_files_equal, assert_same_results, campaign_cmd, results_by_task,
                       run_campaign_cli, write_spec)
@@ -55,6 +58,24 @@ def test_ranks_and_stores_give_the_same_file(tmp_path, ranks, store, bundle, ref
         ranks_used = set(f["tasks"]["rank"][:].tolist())
     assert ranks_used == ({0} if ranks == 1 else set(range(1, ranks)))
     run_campaign_cli("verify", out, check=0)
+
+
+def test_an_mpi_library_named_with_a_nul_is_stored(tmp_path, monkeypatch):
+    """Open MPI's MPI.Get_library_version() ends in a NUL, which HDF5's variable-length
+    strings refuse: before the provenance dropped it, every run under Open MPI stopped at
+    "cannot lay out ...: VLEN strings do not support embedded NULLs"."""
+    import mpi4py
+    text = ("Open MPI v4.1.4, package: Debian OpenMPI, ident: 4.1.4, repo rev: v4.1.4, "
+            "May 26, 2022")
+    fake = types.SimpleNamespace(Get_library_version=lambda: text + "\0")
+    monkeypatch.setattr(mpi4py, "MPI", fake, raising=False)   # what `from mpi4py import MPI` gets
+    attrs = _root_attrs(load_spec(write_spec(str(tmp_path))), "funnel", 3, "now")
+    assert attrs["mpi_library"] == text
+    with h5py.File(tmp_path / "attrs.h5", "w") as f:
+        for key, value in attrs.items():                      # as campaign.run._lay_out does
+            f.attrs[key] = value
+    with h5py.File(tmp_path / "attrs.h5", "r") as f:
+        assert f.attrs["mpi_library"] == text
 
 
 def test_rows_equal_the_simulator_alone(reference):
