@@ -98,12 +98,12 @@ def main_run(args):
     catch_early()                   # before MPI_Init and numba: a warning may come that early
     from mpi4py import MPI
 
-    from .cluster import world_mismatch
+    from .cluster import library_name, world_mismatch
     from .run import RunOptions, run_campaign
     from .scheduler import EXIT_USAGE, ignore_stop_signals
     from .spec import SpecError, load_spec, parse_spec
     comm = MPI.COMM_WORLD
-    wrong = world_mismatch(comm.size)
+    wrong = world_mismatch(comm.size, library=library_name(MPI.Get_library_version()))
     if wrong:                       # before the spec is read or anything locked or written
         message, first = wrong
         if first:                   # every task is rank 0 of its own world: one says it

@@ -15,6 +15,10 @@ that requeues on "incomplete" loops for ever. So before anything is read, locked
 The first of these that is set wins (under ``mpirun`` inside a Slurm job the step has one task
 per node, while ``PMI_SIZE`` counts the ranks). ``SLURM_NTASKS`` alone is not a request: the
 batch shell of a 3-task job carries it too, and a one-process ``run`` there is legitimate.
+
+The other classic case is a launcher of one MPI library starting a program built with the other
+(Open MPI's ``mpirun`` and an mpi4py built with MPICH, where installing Open MPI has made its
+``mpirun`` the system's): the message then names the two.
 """
 from __future__ import annotations
 
@@ -44,14 +48,30 @@ def requested_world(environ=None):
     return None
 
 
-def world_mismatch(world_size, environ=None):
+def library_name(version):
+    """The first line of an MPI library's version string (``MPI.Get_library_version()``),
+    without the NUL that Open MPI's ends in (HDF5's strings refuse one)."""
+    lines = version.split("\0")[0].strip().splitlines()
+    return lines[0].strip() if lines else ""
+
+
+def world_mismatch(world_size, environ=None, library=""):
     """(message, is the first task) when the launcher asked for several tasks but this
-    process's MPI world has one; None when the world is what was asked for."""
+    process's MPI world has one; None when the world is what was asked for. ``library``:
+    the MPI library mpi4py was built with (:func:`library_name`), to name a launcher of the
+    other one."""
     asked = requested_world(environ)
     if asked is None or world_size != 1 or asked[0] <= 1:
         return None
     size, rank, who = asked
-    return (f"started as one of {size} tasks by {who}, but MPI sees a world of 1 process: "
-            "the launcher did not join the tasks into one MPI world, so each would run the "
-            "campaign alone. Under Slurm use `srun --mpi=pmi2` (MPICH) or `srun --mpi=pmix` "
-            "(Open MPI), or launch with `mpirun -n K`; nothing was written", rank == 0)
+    built = f" ({' '.join(library.split())})" if library else ""
+    start = f"started as one of {size} tasks by {who}, but MPI sees a world of 1 process{built}: "
+    if who.startswith("Open MPI") and library and not library.startswith("Open MPI"):
+        return (start + "this mpi4py is not built with Open MPI, so Open MPI's mpirun cannot "
+                "join its tasks. Launch with the mpiexec of the MPI it was built with (for "
+                "Debian's MPICH `mpiexec.mpich`), or use an mpi4py built with Open MPI; "
+                "nothing was written", rank == 0)
+    return (start + "the launcher did not join the tasks into one MPI world, so each would "
+            "run the campaign alone. Under Slurm use `srun --mpi=pmi2` (MPICH) or `srun "
+            "--mpi=pmix` (Open MPI), or launch with the `mpiexec -n K` of the MPI that "
+            "mpi4py was built with; nothing was written", rank == 0)

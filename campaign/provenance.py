@@ -12,6 +12,8 @@ import numpy as np
 
 import sim
 
+from .cluster import library_name
+
 
 def git_commit() -> str:
     """The commit of the fbmsweep checkout in use, with '-dirty' for uncommitted changes."""
@@ -44,8 +46,7 @@ def versions() -> dict:
         import mpi4py
         from mpi4py import MPI
         out["mpi4py_version"] = mpi4py.__version__
-        # Open MPI's string ends in a NUL, which HDF5's variable-length strings refuse
-        out["mpi_library"] = MPI.Get_library_version().split("\0")[0].strip().splitlines()[0]
+        out["mpi_library"] = library_name(MPI.Get_library_version())
     except ImportError:
         out["mpi4py_version"] = "not installed"
         out["mpi_library"] = "none"

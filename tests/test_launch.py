@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from campaign.cluster import requested_world, world_mismatch
+from campaign.cluster import library_name, requested_world, world_mismatch
 from conftest import campaign_cmd, run_campaign_cli, write_spec
 
 
@@ -29,6 +29,22 @@ def test_world_mismatch_only_for_a_singleton_of_several():
     assert world_mismatch(1, {"SLURM_NTASKS": "3"}) is None
     message, first = world_mismatch(1, {"SLURM_STEP_NUM_TASKS": "3", "SLURM_PROCID": "1"})
     assert "one of 3 tasks" in message and "srun --mpi=pmi2" in message and not first
+
+
+def test_a_launcher_of_the_other_mpi_is_named():
+    """Installing Open MPI makes its mpirun the system's: with an mpi4py built with MPICH
+    every rank is a world of one, and the message says which two libraries met."""
+    mpich = library_name("MPICH Version:\t4.0.2\nMPICH Release date:\tThu Apr  7 2022\n")
+    assert mpich == "MPICH Version:\t4.0.2"
+    message, first = world_mismatch(1, {"OMPI_COMM_WORLD_SIZE": "3", "OMPI_COMM_WORLD_RANK": "0"},
+                                    mpich)
+    assert first and "(MPICH Version: 4.0.2)" in message
+    assert "not built with Open MPI" in message and "mpiexec.mpich" in message
+    ompi = library_name("Open MPI v4.1.4, package: Debian OpenMPI, ident: 4.1.4\0")
+    assert ompi == "Open MPI v4.1.4, package: Debian OpenMPI, ident: 4.1.4"
+    message, _ = world_mismatch(1, {"PMI_SIZE": "3"}, ompi)       # hydra and Open MPI's mpi4py
+    assert "did not join the tasks" in message and "(Open MPI v4.1.4" in message
+    assert world_mismatch(3, {"OMPI_COMM_WORLD_SIZE": "3"}, mpich) is None
 
 
 def _env(**extra):
