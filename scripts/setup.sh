@@ -2,7 +2,9 @@
 # One-step set-up of a fresh Debian/Ubuntu machine for fbmsweep: MPICH and parallel HDF5 from
 # the distribution (and munge and Slurm, for the tests of the batch script), a .venv/ in the
 # repository root with mpi4py and h5py built from source against them, and the project
-# installed editable with its test extras.
+# installed editable with its test extras. Open MPI and its parallel HDF5 too, with a second
+# environment, .venv-openmpi/, built the same way against them: the tests run campaigns
+# under both MPI libraries (tests/test_openmpi.py). MPICH stays the system's default MPI.
 #
 # Idempotent: every step first checks whether it is already done, so a second run takes a few
 # seconds. pip keeps its wheel cache, so rebuilding the venv from scratch is fast too.
@@ -12,21 +14,24 @@ here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$here"
 venv="$here/.venv"
 py="$venv/bin/python"
-hdf5_dir=/usr/lib/x86_64-linux-gnu/hdf5/mpich
-if [ "$(uname -m)" != x86_64 ]; then
-    hdf5_dir=/usr/lib/$(uname -m)-linux-gnu/hdf5/mpich
-fi
+hdf5_base=/usr/lib/$(uname -m)-linux-gnu/hdf5     # .../mpich and .../openmpi
 
 say() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 die() { printf '\033[1;31m[setup] FAILED:\033[0m %s\n' "$*" >&2; exit 1; }
 
 # --- system packages --------------------------------------------------------------------
 # munge and Slurm: the tests of jobs/slurm.sbatch start a private single-node cluster.
-apt_pkgs=(mpich libmpich-dev libhdf5-mpich-dev pkg-config munge slurmctld slurmd slurm-client)
+apt_pkgs=(mpich libmpich-dev libhdf5-mpich-dev openmpi-bin libopenmpi-dev libhdf5-openmpi-dev
+          pkg-config munge slurmctld slurmd slurm-client)
 missing=()
 for p in "${apt_pkgs[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
+# Installing Open MPI makes its mpirun, mpiexec and mpicc the system's (alternatives of higher
+# priority): those that were there before are put back, MPICH's on a machine that had none.
+alt_before() { readlink "/etc/alternatives/$1" 2>/dev/null || echo "/usr/bin/$2.mpich"; }
+mpirun_before=$(alt_before mpirun mpirun)
+mpicc_before=$(alt_before mpi mpicc)
 if [ ${#missing[@]} -gt 0 ]; then
     say "installing system packages: ${missing[*]}"
     sudo=""
@@ -37,55 +42,80 @@ if [ ${#missing[@]} -gt 0 ]; then
     $sudo apt-get update -qq || die "apt-get update failed"
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends \
         "${missing[@]}" >/dev/null || die "apt-get install ${missing[*]} failed"
+    for alt in "mpirun $mpirun_before" "mpi $mpicc_before"; do
+        set -- $alt
+        [ "$(readlink "/etc/alternatives/$1")" = "$2" ] || [ ! -e "$2" ] \
+            || $sudo update-alternatives --quiet --set "$1" "$2" || die "update-alternatives --set $1 $2 failed"
+    done
 fi
-command -v mpicc.mpich >/dev/null || die "mpicc.mpich not found after installing mpich"
-[ -f "$hdf5_dir/include/hdf5.h" ] || die "parallel HDF5 headers not found under $hdf5_dir"
+for flavour in mpich openmpi; do
+    command -v "mpicc.$flavour" >/dev/null || die "mpicc.$flavour not found after installing it"
+    [ -f "$hdf5_base/$flavour/include/hdf5.h" ] \
+        || die "parallel HDF5 headers not found under $hdf5_base/$flavour"
+done
 
-# --- virtual environment ----------------------------------------------------------------
-if [ ! -x "$py" ]; then
-    say "creating $venv"
-    python3 -m venv "$venv" || die "python3 -m venv failed (on Debian: apt-get install python3-venv)"
-fi
-pip() { "$py" -m pip --disable-pip-version-check -q "$@"; }
-has() { "$py" -c "$1" >/dev/null 2>&1; }
-
-if ! has "import setuptools, sys; sys.exit(int(setuptools.__version__.split('.')[0]) < 70)"; then
-    say "upgrading pip, setuptools, wheel"
-    pip install -U pip setuptools wheel
-fi
-# Build requirements of mpi4py and h5py, installed first because both build without isolation.
-has "import Cython, pkgconfig, numpy" || pip install "cython>=3" pkgconfig numpy
-
-# mpi4py from source: the binary wheel bundles an MPI that does not talk to Debian's MPICH.
-if ! has "from mpi4py import MPI; import sys; sys.exit('MPICH' not in MPI.Get_library_version())"; then
-    say "building mpi4py against Debian's MPICH (first time: about a minute)"
-    MPICC=mpicc.mpich pip install --no-binary=mpi4py --no-build-isolation --force-reinstall --no-deps mpi4py \
-        || die "building mpi4py failed"
-fi
-
-# h5py from source against the MPICH build of HDF5, so that the mpio driver exists.
-if ! has "import h5py, sys; sys.exit(not h5py.get_config().mpi)"; then
-    say "building h5py against parallel HDF5 (first time: a few minutes)"
-    CC=mpicc.mpich HDF5_MPI=ON HDF5_DIR="$hdf5_dir" \
-        pip install --no-binary=h5py --no-build-isolation --force-reinstall --no-deps h5py \
-        || die "building h5py against $hdf5_dir failed"
-fi
-
-# The project itself, editable, with the test extras. Re-run when pyproject.toml changes.
-stamp="$venv/.fbmsweep-installed"
-if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || ! has "import sim"; then
-    say "installing fbmsweep (editable) with test extras"
-    pip install --no-build-isolation -e ".[test]" || die "pip install -e .[test] failed"
-    touch "$stamp"
-fi
+# --- virtual environments ---------------------------------------------------------------
+# make_venv DIR FLAVOUR LIBRARY: a venv at DIR with mpi4py and h5py built from source against
+# Debian's FLAVOUR (mpich, openmpi) of MPI and of parallel HDF5, whose MPI.Get_library_version
+# starts with LIBRARY, and this project installed editable with its test extras.
+make_venv() {
+    local dir=$1 flavour=$2 library=$3
+    local vpy="$dir/bin/python" mpicc="mpicc.$flavour" h5dir="$hdf5_base/$flavour" cache=()
+    # pip caches the wheels it builds by name and version alone: a wheel built against one MPI
+    # would be reused for the other. MPICH's builds use the cache, Open MPI's never do.
+    [ "$flavour" = mpich ] || cache=(--no-cache-dir)
+    vpip() { "$vpy" -m pip --disable-pip-version-check -q "$@"; }
+    vhas() { "$vpy" -c "$1" >/dev/null 2>&1; }
+    if [ ! -x "$vpy" ]; then
+        say "creating $dir"
+        python3 -m venv "$dir" || die "python3 -m venv failed (on Debian: apt-get install python3-venv)"
+    fi
+    if ! vhas "import setuptools, sys; sys.exit(int(setuptools.__version__.split('.')[0]) < 70)"; then
+        say "upgrading pip, setuptools, wheel in $dir"
+        vpip install -U pip setuptools wheel
+    fi
+    # Build requirements of mpi4py and h5py, installed first: both build without isolation.
+    vhas "import Cython, pkgconfig, numpy" || vpip install "cython>=3" pkgconfig numpy
+    # mpi4py from source: the binary wheel bundles an MPI that does not talk to Debian's.
+    if ! vhas "from mpi4py import MPI; import sys; sys.exit(not MPI.Get_library_version().startswith('$library'))"; then
+        say "building mpi4py against Debian's $library in $dir (first time: about 2 minutes)"
+        MPICC=$mpicc vpip install "${cache[@]}" --no-binary=mpi4py --no-build-isolation --force-reinstall \
+            --no-deps mpi4py || die "building mpi4py against $library failed"
+    fi
+    # h5py from source against the same MPI's build of HDF5, so that the mpio driver exists.
+    if ! vhas "import h5py, sys; sys.exit(not h5py.get_config().mpi)"; then
+        say "building h5py against $library's parallel HDF5 in $dir (first time: a few minutes)"
+        CC=$mpicc HDF5_MPI=ON HDF5_DIR="$h5dir" vpip install "${cache[@]}" --no-binary=h5py \
+            --no-build-isolation --force-reinstall --no-deps h5py \
+            || die "building h5py against $h5dir failed"
+    fi
+    # The project itself, editable, with the test extras. Re-run when pyproject.toml changes.
+    local stamp="$dir/.fbmsweep-installed"
+    if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || ! vhas "import sim"; then
+        say "installing fbmsweep (editable) with test extras in $dir"
+        vpip install --no-build-isolation -e ".[test]" || die "pip install -e .[test] failed in $dir"
+        touch "$stamp"
+    fi
+    vhas "import h5py, sys; sys.exit(not h5py.get_config().mpi)" \
+        || die "h5py in $dir is not built with MPI (h5py.get_config().mpi is False)"
+}
+make_venv "$venv" mpich MPICH
+make_venv "$here/.venv-openmpi" openmpi "Open MPI"
 
 # --- checks -----------------------------------------------------------------------------
-has "import h5py, sys; sys.exit(not h5py.get_config().mpi)" \
-    || die "h5py in $venv is not built with MPI (h5py.get_config().mpi is False)"
+# check_world PYTHON MPIEXEC [FLAG ...]: a 3-rank job of PYTHON under MPIEXEC sees 3 ranks.
 # Rank 0 alone prints: the ranks' output streams interleave, even within a line.
-out=$(timeout 120 mpiexec.mpich -n 3 "$py" -c \
-    "from mpi4py import MPI; c = MPI.COMM_WORLD; n = c.allreduce(1); c.rank or print(n)" 2>&1) \
-    || die "a 3-rank 'mpiexec.mpich -n 3' test job failed: $out"
-[ "$(echo "$out" | tr -d '[:space:]')" = "3" ] \
-    || die "a 3-rank mpiexec did not see 3 ranks, it printed: $out"
-say "ready: $("$py" -c 'import numpy, numba, h5py, mpi4py; from mpi4py import MPI; print(f"numpy {numpy.__version__}, numba {numba.__version__}, h5py {h5py.__version__} (mpi), mpi4py {mpi4py.__version__}, {MPI.Get_library_version().splitlines()[0].strip()}")')"
+check_world() {
+    local vpy=$1 out
+    shift
+    out=$(timeout 120 "$@" -n 3 "$vpy" -c \
+        "from mpi4py import MPI; c = MPI.COMM_WORLD; n = c.allreduce(1); c.rank or print(n)" 2>&1) \
+        || die "a 3-rank '$* -n 3' test job failed: $out"
+    [ "$(echo "$out" | tr -d '[:space:]')" = "3" ] \
+        || die "a 3-rank '$* -n 3' did not see 3 ranks, it printed: $out"
+    say "ready: $("$vpy" -c 'import sys, numpy, numba, h5py, mpi4py; from mpi4py import MPI; print(f"{sys.prefix}: numpy {numpy.__version__}, numba {numba.__version__}, h5py {h5py.__version__} (mpi), mpi4py {mpi4py.__version__}, {MPI.Get_library_version().split(chr(0))[0].splitlines()[0].strip()}")' 2>&1)"
+}
+check_world "$py" mpiexec.mpich
+as_root=()
+[ "$(id -u)" -ne 0 ] || as_root=(--allow-run-as-root)       # Open MPI refuses root otherwise
+check_world "$here/.venv-openmpi/bin/python" mpiexec.openmpi --oversubscribe "${as_root[@]}"
