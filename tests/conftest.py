@@ -1,6 +1,8 @@
 """Shared helpers: real `mpiexec` launches of fbm-campaign, and small campaign specs."""
+import functools
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import textwrap
@@ -12,20 +14,70 @@ import pytest
 VENV_BIN = os.path.dirname(sys.executable)
 
 
+@pytest.fixture(autouse=True, scope="session")
+def children_get_the_environment_pytest_started_with():
+    """Every child process gets os.environ, not the C library's environment. A test that
+    runs a campaign in pytest's own process starts MPI there, and Open MPI's singleton start
+    adds some 25 OMPI_ and PMIX_ variables to the C environment (not to os.environ); every
+    mpirun started after it with them inherited exits 1 without a word."""
+    init = subprocess.Popen.__init__
+
+    def popen(self, *args, **kwargs):
+        if kwargs.get("env") is None and len(args) <= 10:    # args[10] would be env
+            kwargs["env"] = dict(os.environ)
+        init(self, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(subprocess.Popen, "__init__", popen)
+        yield
+
+
+@functools.lru_cache(maxsize=None)
+def mpi_library():
+    """The first line of the MPI library version mpi4py was built with, asked of a child
+    process so that pytest's own never starts MPI."""
+    from campaign.cluster import library_name
+    p = subprocess.run([sys.executable, "-c",
+                        "from mpi4py import MPI; print(MPI.Get_library_version())"],
+                       capture_output=True, text=True, timeout=120)
+    if p.returncode != 0:
+        pytest.skip(f"mpi4py does not start: {p.stderr.strip()[-300:]}")
+    return library_name(p.stdout)
+
+
+def open_mpi_launcher():
+    """argv of Open MPI's mpirun with the flags it needs for more ranks than cores and, as
+    root, to run at all; None without Open MPI."""
+    cand = shutil.which("mpirun.openmpi")
+    return cand and [cand, "--oversubscribe"] + ["--allow-run-as-root"] * (os.geteuid() == 0)
+
+
 def mpiexec_command():
-    """The mpiexec that matches the MPI mpi4py was built with."""
-    for cand in (os.path.join(VENV_BIN, "mpiexec"), shutil.which("mpiexec.mpich"),
-                 shutil.which("mpiexec")):
-        if cand and os.path.exists(cand):
-            return cand
-    pytest.skip("no mpiexec on this machine")
+    """argv of the mpiexec that matches the MPI mpi4py was built with: Open MPI's
+    (open_mpi_launcher) or MPICH's hydra."""
+    if mpi_library().startswith("Open MPI"):
+        if open_mpi_launcher():
+            return open_mpi_launcher()
+    else:
+        for cand in (os.path.join(VENV_BIN, "mpiexec"), shutil.which("mpiexec.mpich"),
+                     shutil.which("mpiexec")):
+            if cand and os.path.exists(cand):
+                return [cand]
+    pytest.skip(f"no mpiexec for {mpi_library()} on this machine")
+
+
+def launcher_stop_signal():
+    """The signal that stops a run gracefully when sent to mpiexec itself: hydra passes
+    SIGTERM on to the ranks, Open MPI's mpirun SIGUSR1 alone (it answers SIGTERM by killing
+    the ranks two seconds later)."""
+    return signal.SIGUSR1 if mpi_library().startswith("Open MPI") else signal.SIGTERM
 
 
 def campaign_cmd(*args, ranks=None):
     """argv for `fbm-campaign ARGS`, under `mpiexec -n ranks` when ranks is given."""
     cmd = [sys.executable, "-m", "campaign", *args]
     if ranks is not None:
-        cmd = [mpiexec_command(), "-n", str(ranks), *cmd]
+        cmd = [*mpiexec_command(), "-n", str(ranks), *cmd]
     return cmd
 
 

@@ -19,8 +19,8 @@ from campaign.manifest import read_events
 from campaign.run import _root_attrs
 from campaign.spec import load_spec
 from campaign.store import DONE, FAILED, hist_capacity, sparse_histogram
-from conftest import (assert_files_equal, assert_same_results, campaign_cmd, results_by_task,
-                      run_campaign_cli, write_spec)
+from conftest import (assert_files_equal, assert_same_results, campaign_cmd,
+                      launcher_stop_signal, results_by_task, run_campaign_cli, write_spec)
 
 # The parallel store exists only with an MPI build of h5py (the no-root install has none).
 STORES = ["funnel", pytest.param("parallel", marks=pytest.mark.skipif(
@@ -239,30 +239,32 @@ def _rank_pids(spec):
         except OSError:
             continue
         for kv in env:
-            if kv.startswith(b"PMI_RANK="):
+            if kv.startswith((b"PMI_RANK=", b"OMPI_COMM_WORLD_RANK=")):   # hydra, Open MPI
                 ranks[int(kv.split(b"=")[1])] = int(pid)
     return ranks
 
 
 @pytest.mark.parametrize("target", ["ranks", "mpiexec"])
 def test_sigterm_stops_gracefully_and_resumes(tmp_path, target, slow_reference):
-    """SIGTERM to every rank (what Slurm's --signal does) or to mpiexec (which forwards it)."""
+    """SIGTERM to every rank (what Slurm's --signal does) or to mpiexec (which forwards it;
+    Open MPI's mpirun forwards SIGUSR1 instead)."""
     spec = _slow_spec(str(tmp_path))
     out = str(tmp_path / "slow.h5")
     proc = subprocess.Popen(campaign_cmd("run", spec, ranks=3), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     _wait_for_done(out + ".manifest", 3, proc)
+    sig = signal.SIGTERM if target == "ranks" else launcher_stop_signal()
     if target == "ranks":
         for pid in _rank_pids(spec).values():
-            os.kill(pid, signal.SIGTERM)
+            os.kill(pid, sig)
     else:
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     if target == "ranks":
         assert proc.returncode == 3, err
     # (mpiexec signalled itself may exit 0 or 3: hydra races the ranks for its exit code;
     # the manifest and `status --check` say what happened either way.)
-    assert "signal SIGTERM" in err and "run the same command again to resume" in err
+    assert f"signal {sig.name}" in err and "run the same command again to resume" in err
     ends = [e for e in read_events(out + ".manifest") if e.get("phase") == "end"]
     assert ends[-1]["exit_code"] == 3
     assert run_campaign_cli("status", spec, "--check").returncode == 3
@@ -398,7 +400,7 @@ def test_grace_period_over_aborts_with_exit_3(tmp_path):
         assert time.time() - t0 < 60
         time.sleep(0.05)
     time.sleep(0.5)                              # an L = 257 task (seconds) is in flight
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(launcher_stop_signal())
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 3, err
     assert "grace period of 0.2 s over with 1 bundle(s) in flight" in err

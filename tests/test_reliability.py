@@ -209,7 +209,7 @@ def test_disk_full_during_a_new_layout(small_disk, ranks):
     cmd = [sys.executable, "-c", _FOOLED, "run", spec]
     if ranks:
         from conftest import mpiexec_command
-        cmd = [mpiexec_command(), "-n", str(ranks), *cmd]
+        cmd = [*mpiexec_command(), "-n", str(ranks), *cmd]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert p.returncode == 2, p.stderr
     assert f"no space left on {small_disk}" in _one_line_error(p)

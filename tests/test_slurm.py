@@ -2,8 +2,9 @@
 
 Every job goes through ``sbatch jobs/slurm.sbatch SPEC`` with the script's defaults, changing
 only what a 1-minute allocation needs: ranks, time, and the warning's lead (FBMSWEEP_LEAD and
---signal, which must agree). The five jobs are submitted together and run side by side on the
-one node, so the whole module takes about as long as its longest job (a few minutes); each test
+--signal, which must agree); one more runs the signalled case under Open MPI, as
+docs/CLUSTER.md tells its users to (``srun --mpi=pmix``, the environment of .venv-openmpi/).
+The six jobs are submitted together and run side by side on the one node, so the whole module takes about as long as its longest job (a few minutes); each test
 then waits for its own job. Time limits are whole minutes and checked every ~30 s, so a
 1-minute job is warned 10-28 s after its start and killed 83-88 s after it: every assertion
 holds across that spread.
@@ -25,6 +26,7 @@ from slurm_cluster import SlurmCluster, missing_programs
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SBATCH = os.path.join(REPO, "jobs", "slurm.sbatch")
 VENV = os.path.dirname(os.path.dirname(sys.executable))
+OPENMPI_VENV = os.path.join(REPO, ".venv-openmpi")
 
 # The long campaigns of cases 2 and 3: small tasks made to take 0.25 s each by sleeping first
 # (FBMSWEEP_INJECT), so that their length is set by the clock, not by how busy the two cores
@@ -64,7 +66,7 @@ def cluster():
 
 def _sbatch(cluster, folder, spec, *options, script=SBATCH, env=None):
     """Submit the batch script from ``folder`` (the submit directory); returns the job id."""
-    environ = dict(cluster.env, FBMSWEEP_VENV=VENV, **(env or {}))
+    environ = dict(cluster.env, **{"FBMSWEEP_VENV": VENV, **(env or {})})
     p = subprocess.run(["sbatch", "--parsable", *options, script, spec], cwd=folder,
                        env=environ, capture_output=True, text=True, timeout=30)
     assert p.returncode == 0, p.stderr
@@ -76,7 +78,7 @@ def jobs(cluster, tmp_path_factory):
     """Submit all five cases at once; one-process references of the long campaigns."""
     out = {}
     case = {}
-    for name in ("small", "signal", "nosignal", "toolong", "singleton"):
+    for name in ("small", "signal", "nosignal", "toolong", "singleton", "openmpi"):
         case[name] = str(tmp_path_factory.mktemp(name))
 
     spec = write_spec(case["small"], name="small")
@@ -100,6 +102,15 @@ def jobs(cluster, tmp_path_factory):
                       realizations=1, maps=0, extra="method: direct\n")
     out["toolong"] = (_sbatch(cluster, case["toolong"], spec, "--ntasks=2", "--time=1",
                               "--signal=USR1@30", env={"FBMSWEEP_LEAD": "30"}), spec)
+
+    # The signalled case again under Open MPI: Slurm's warning must reach its ranks too.
+    if os.path.exists(os.path.join(OPENMPI_VENV, "bin", "python")):
+        spec = write_spec(case["openmpi"], name="long", **LONG["signal"])
+        out["openmpi"] = (_sbatch(cluster, case["openmpi"], spec, "--ntasks=3", "--time=2",
+                                  "--signal=USR1@30",
+                                  env={"FBMSWEEP_LEAD": "30", "FBMSWEEP_VENV": OPENMPI_VENV,
+                                       "FBMSWEEP_LAUNCH": "srun --mpi=pmix --wait=60",
+                                       **SLOW}), spec)
 
     spec = write_spec(case["singleton"], name="single")
     out["singleton"] = (_sbatch(cluster, case["singleton"], spec, "--ntasks=3", "--time=10",
@@ -163,6 +174,18 @@ def test_signalled_campaign_requeues_and_completes(cluster, jobs):
     # slurmstepd's "*** STEP j.0 ON node CANCELLED AT time ***" would follow a SIGTERM warning
     # although the step runs on; "... CANCELLED AT time DUE TO JOB REQUEUE ***" is true.
     assert not re.search(r"STEP \S+ ON \S+ CANCELLED AT \S+ \*\*\*", text), text
+    ends = [e for e in read_events(h5 + ".manifest") if e.get("phase") == "end"]
+    assert ends and all(e["exit_code"] in (0, 3) for e in ends)
+
+
+@pytest.mark.skipif(not os.path.exists(os.path.join(OPENMPI_VENV, "bin", "python")),
+                    reason="no .venv-openmpi/ (scripts/setup.sh makes it)")
+def test_signalled_campaign_requeues_and_completes_under_open_mpi(cluster, jobs):
+    info, text, spec, h5 = _finish(cluster, jobs, "openmpi", 480)
+    _assert_resumed_to_completion(info, text, h5, jobs[1]["signal"], 800)
+    assert "stopping: signal SIGUSR1" in text
+    with h5py.File(h5, "r") as f:
+        assert f.attrs["mpi_library"].startswith("Open MPI v") and f.attrs["last_run_ranks"] == 3
     ends = [e for e in read_events(h5 + ".manifest") if e.get("phase") == "end"]
     assert ends and all(e["exit_code"] in (0, 3) for e in ends)
 
