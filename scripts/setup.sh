@@ -4,10 +4,12 @@
 # repository root with mpi4py and h5py built from source against them, and the project
 # installed editable with its test extras. Open MPI and its parallel HDF5 too, with a second
 # environment, .venv-openmpi/, built the same way against them: the tests run campaigns
-# under both MPI libraries (tests/test_openmpi.py). MPICH stays the system's default MPI.
+# under both MPI libraries (tests/test_openmpi.py). The alternatives that installing Open MPI
+# switches (mpirun, mpicc, headers, h5pcc) are put back: MPICH stays the system's MPI.
 #
 # Idempotent: every step first checks whether it is already done, so a second run takes a few
-# seconds. pip keeps its wheel cache, so rebuilding the venv from scratch is fast too.
+# seconds. pip keeps its wheel cache, so rebuilding .venv/ from scratch is fast too
+# (.venv-openmpi/ builds mpi4py and h5py afresh: pip's cache cannot tell the two MPIs apart).
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -21,34 +23,55 @@ die() { printf '\033[1;31m[setup] FAILED:\033[0m %s\n' "$*" >&2; exit 1; }
 
 # --- system packages --------------------------------------------------------------------
 # munge and Slurm: the tests of jobs/slurm.sbatch start a private single-node cluster.
-apt_pkgs=(mpich libmpich-dev libhdf5-mpich-dev openmpi-bin libopenmpi-dev libhdf5-openmpi-dev
-          pkg-config munge slurmctld slurmd slurm-client)
-missing=()
-for p in "${apt_pkgs[@]}"; do
-    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
-done
-# Installing Open MPI makes its mpirun, mpiexec and mpicc the system's (alternatives of higher
-# priority): those that were there before are put back, MPICH's on a machine that had none.
-alt_before() { readlink "/etc/alternatives/$1" 2>/dev/null || echo "/usr/bin/$2.mpich"; }
-mpirun_before=$(alt_before mpirun mpirun)
-mpicc_before=$(alt_before mpi mpicc)
+required=(mpich libmpich-dev libhdf5-mpich-dev pkg-config munge slurmctld slurmd slurm-client)
+# Open MPI: the tests run campaigns under it too. Without root it may be left out: the
+# environment .venv-openmpi/ is then not made, and its tests skip.
+optional=(openmpi-bin libopenmpi-dev libhdf5-openmpi-dev)
+not_installed() {
+    local p
+    for p in "$@"; do
+        dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || echo "$p"
+    done
+}
+missing=($(not_installed "${required[@]}"))
+missing_optional=($(not_installed "${optional[@]}"))
+sudo=""
+if [ $((${#missing[@]} + ${#missing_optional[@]})) -gt 0 ] && [ "$(id -u)" -ne 0 ]; then
+    if command -v sudo >/dev/null; then
+        sudo=sudo
+    elif [ ${#missing[@]} -gt 0 ]; then
+        die "need root (or sudo) to apt-get install ${missing[*]}; see README 'Without root'"
+    else
+        say "no root (or sudo) to install ${missing_optional[*]}: no .venv-openmpi/, its tests skip"
+        missing_optional=()
+    fi
+fi
+missing+=("${missing_optional[@]}")
 if [ ${#missing[@]} -gt 0 ]; then
     say "installing system packages: ${missing[*]}"
-    sudo=""
-    if [ "$(id -u)" -ne 0 ]; then
-        command -v sudo >/dev/null || die "need root (or sudo) to apt-get install ${missing[*]}; see README 'Without root'"
-        sudo=sudo
-    fi
+    alternatives_before=$(update-alternatives --get-selections 2>/dev/null || true)
     $sudo apt-get update -qq || die "apt-get update failed"
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends \
         "${missing[@]}" >/dev/null || die "apt-get install ${missing[*]} failed"
-    for alt in "mpirun $mpirun_before" "mpi $mpicc_before"; do
-        set -- $alt
-        [ "$(readlink "/etc/alternatives/$1")" = "$2" ] || [ ! -e "$2" ] \
-            || $sudo update-alternatives --quiet --set "$1" "$2" || die "update-alternatives --set $1 $2 failed"
+    # Installing Open MPI makes its alternatives the system's (higher priority: mpirun,
+    # mpiexec, mpicc, its headers and libmpi.so, h5pcc): each that now points into Open MPI
+    # goes back to what it was, or to MPICH's where it is new. One that pointed into Open
+    # MPI before is left, as someone chose it.
+    update-alternatives --get-selections | while read -r name _ value; do
+        case "$value" in *openmpi*) ;; *) continue ;; esac
+        old=$(awk -v n="$name" '$1 == n { print $3 }' <<<"$alternatives_before")
+        case "$old" in *openmpi*) continue ;; esac
+        [ -n "$old" ] || old=$(update-alternatives --list "$name" | grep -m1 mpich || true)
+        [ -n "$old" ] && [ -e "$old" ] || continue
+        $sudo update-alternatives --quiet --set "$name" "$old" \
+            || die "update-alternatives --set $name $old failed"
     done
 fi
-for flavour in mpich openmpi; do
+flavours=(mpich)
+if [ -z "$(not_installed "${optional[@]}")" ]; then
+    flavours+=(openmpi)
+fi
+for flavour in "${flavours[@]}"; do
     command -v "mpicc.$flavour" >/dev/null || die "mpicc.$flavour not found after installing it"
     [ -f "$hdf5_base/$flavour/include/hdf5.h" ] \
         || die "parallel HDF5 headers not found under $hdf5_base/$flavour"
@@ -100,7 +123,7 @@ make_venv() {
         || die "h5py in $dir is not built with MPI (h5py.get_config().mpi is False)"
 }
 make_venv "$venv" mpich MPICH
-make_venv "$here/.venv-openmpi" openmpi "Open MPI"
+[ ${#flavours[@]} -lt 2 ] || make_venv "$here/.venv-openmpi" openmpi "Open MPI"
 
 # --- checks -----------------------------------------------------------------------------
 # check_world PYTHON MPIEXEC [FLAG ...]: a 3-rank job of PYTHON under MPIEXEC sees 3 ranks.
@@ -113,9 +136,10 @@ check_world() {
         || die "a 3-rank '$* -n 3' test job failed: $out"
     [ "$(echo "$out" | tr -d '[:space:]')" = "3" ] \
         || die "a 3-rank '$* -n 3' did not see 3 ranks, it printed: $out"
-    say "ready: $("$vpy" -c 'import sys, numpy, numba, h5py, mpi4py; from mpi4py import MPI; print(f"{sys.prefix}: numpy {numpy.__version__}, numba {numba.__version__}, h5py {h5py.__version__} (mpi), mpi4py {mpi4py.__version__}, {MPI.Get_library_version().split(chr(0))[0].splitlines()[0].strip()}")' 2>&1)"
+    say "ready: $("$vpy" -c 'import sys, numpy, numba, h5py, mpi4py; from mpi4py import MPI; from campaign.cluster import library_name; print(f"{sys.prefix}: numpy {numpy.__version__}, numba {numba.__version__}, h5py {h5py.__version__} (mpi), mpi4py {mpi4py.__version__}, {library_name(MPI.Get_library_version())}")' 2>&1)"
 }
 check_world "$py" mpiexec.mpich
 as_root=()
 [ "$(id -u)" -ne 0 ] || as_root=(--allow-run-as-root)       # Open MPI refuses root otherwise
-check_world "$here/.venv-openmpi/bin/python" mpiexec.openmpi --oversubscribe "${as_root[@]}"
+[ ${#flavours[@]} -lt 2 ] \
+    || check_world "$here/.venv-openmpi/bin/python" mpiexec.openmpi --oversubscribe "${as_root[@]}"
