@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import h5py
 import numpy as np
@@ -33,16 +34,23 @@ def children_get_the_environment_pytest_started_with():
 
 
 @functools.lru_cache(maxsize=None)
-def mpi_library():
-    """The first line of the MPI library version mpi4py was built with, asked of a child
-    process so that pytest's own never starts MPI."""
+def _mpi_library():
     from campaign.cluster import library_name
     p = subprocess.run([sys.executable, "-c",
                         "from mpi4py import MPI; print(MPI.Get_library_version())"],
                        capture_output=True, text=True, timeout=120)
     if p.returncode != 0:
-        pytest.skip(f"mpi4py does not start: {p.stderr.strip()[-300:]}")
-    return library_name(p.stdout)
+        return None, p.stderr.strip()[-300:]
+    return library_name(p.stdout), ""
+
+
+def mpi_library():
+    """The first line of the MPI library version mpi4py was built with, asked (once) of a
+    child process so that pytest's own never starts MPI."""
+    name, error = _mpi_library()
+    if name is None:
+        pytest.skip(f"mpi4py does not start: {error}")
+    return name
 
 
 def open_mpi_launcher():
@@ -56,8 +64,9 @@ def mpiexec_command():
     """argv of the mpiexec that matches the MPI mpi4py was built with: Open MPI's
     (open_mpi_launcher) or MPICH's hydra."""
     if mpi_library().startswith("Open MPI"):
-        if open_mpi_launcher():
-            return open_mpi_launcher()
+        launcher = open_mpi_launcher()
+        if launcher:
+            return launcher
     else:
         for cand in (os.path.join(VENV_BIN, "mpiexec"), shutil.which("mpiexec.mpich"),
                      shutil.which("mpiexec")):
@@ -79,6 +88,37 @@ def campaign_cmd(*args, ranks=None):
     if ranks is not None:
         cmd = [*mpiexec_command(), "-n", str(ranks), *cmd]
     return cmd
+
+
+def wait_for_done(manifest, n, proc, timeout=120):
+    """Wait until the manifest confirms n tasks; fail if the run ``proc`` ends first."""
+    from campaign.manifest import read_events
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        done = sum(e["event"] == "done" for e in read_events(manifest))
+        if done >= n:
+            return done
+        if proc.poll() is not None:
+            pytest.fail(f"campaign ended (exit {proc.returncode}) before {n} tasks were done")
+        time.sleep(0.02)
+    pytest.fail("timed out waiting for tasks")
+
+
+def rank_pids(spec):
+    """pid of every rank of a running campaign, by rank (from their MPI environment: hydra
+    sets PMI_RANK, Open MPI OMPI_COMM_WORLD_RANK)."""
+    ranks = {}
+    for pid in subprocess.run(["pgrep", "-f", spec], capture_output=True,
+                              text=True).stdout.split():
+        try:
+            with open(f"/proc/{pid}/environ", "rb") as fh:
+                env = fh.read().split(b"\0")
+        except OSError:
+            continue
+        for kv in env:
+            if kv.startswith((b"PMI_RANK=", b"OMPI_COMM_WORLD_RANK=")):
+                ranks[int(kv.split(b"=")[1])] = int(pid)
+    return ranks
 
 
 def run_campaign_cli(*args, ranks=None, timeout=300, check=None):

@@ -20,7 +20,8 @@ from campaign.run import _root_attrs
 from campaign.spec import load_spec
 from campaign.store import DONE, FAILED, hist_capacity, sparse_histogram
 from conftest import (assert_files_equal, assert_same_results, campaign_cmd,
-                      launcher_stop_signal, results_by_task, run_campaign_cli, write_spec)
+                      launcher_stop_signal, rank_pids, results_by_task, run_campaign_cli,
+                      wait_for_done, write_spec)
 
 # The parallel store exists only with an MPI build of h5py (the no-root install has none).
 STORES = ["funnel", pytest.param("parallel", marks=pytest.mark.skipif(
@@ -172,18 +173,6 @@ def test_changed_meaning_is_refused(tmp_path, change, words):
     assert _digest(*files) == digest
 
 
-def _wait_for_done(manifest, n, proc, timeout=120):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        done = [e for e in read_events(manifest) if e["event"] == "done"]
-        if len(done) >= n:
-            return len(done)
-        if proc.poll() is not None:
-            pytest.fail(f"campaign ended (exit {proc.returncode}) before {n} tasks were done")
-        time.sleep(0.02)
-    pytest.fail("timed out waiting for tasks")
-
-
 def _slow_spec(folder):
     return write_spec(folder, name="slow", gamma="[0.0, 2.2, 9.0]", L="[33, 97]",
                       realizations=6, maps=2)
@@ -204,12 +193,12 @@ def test_kill_9_and_resume(tmp_path, store, victim, slow_reference):
     proc = subprocess.Popen(campaign_cmd("run", spec, "--store", store, ranks=3),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
-    _wait_for_done(out + ".manifest", 4, proc)
+    wait_for_done(out + ".manifest", 4, proc)
     if victim == "mpiexec":
         os.killpg(proc.pid, signal.SIGKILL)
     else:
         # A worker rank: the python process of rank 2, found by its MPI environment.
-        os.kill(_rank_pids(spec)[2], signal.SIGKILL)
+        os.kill(rank_pids(spec)[2], signal.SIGKILL)
     try:
         proc.wait(timeout=60)
     finally:
@@ -229,21 +218,6 @@ def test_kill_9_and_resume(tmp_path, store, victim, slow_reference):
     run_campaign_cli("verify", out, check=0)
 
 
-def _rank_pids(spec):
-    """pid of every rank of a running campaign, by rank (from their MPI environment)."""
-    ranks = {}
-    for pid in subprocess.run(["pgrep", "-f", spec], capture_output=True,
-                              text=True).stdout.split():
-        try:
-            env = pathlib.Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        for kv in env:
-            if kv.startswith((b"PMI_RANK=", b"OMPI_COMM_WORLD_RANK=")):   # hydra, Open MPI
-                ranks[int(kv.split(b"=")[1])] = int(pid)
-    return ranks
-
-
 @pytest.mark.parametrize("target", ["ranks", "mpiexec"])
 def test_sigterm_stops_gracefully_and_resumes(tmp_path, target, slow_reference):
     """SIGTERM to every rank (what Slurm's --signal does) or to mpiexec (which forwards it;
@@ -252,10 +226,10 @@ def test_sigterm_stops_gracefully_and_resumes(tmp_path, target, slow_reference):
     out = str(tmp_path / "slow.h5")
     proc = subprocess.Popen(campaign_cmd("run", spec, ranks=3), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    _wait_for_done(out + ".manifest", 3, proc)
+    wait_for_done(out + ".manifest", 3, proc)
     sig = signal.SIGTERM if target == "ranks" else launcher_stop_signal()
     if target == "ranks":
-        for pid in _rank_pids(spec).values():
+        for pid in rank_pids(spec).values():
             os.kill(pid, sig)
     else:
         proc.send_signal(sig)

@@ -3,11 +3,12 @@ parallel HDF5 (.venv-openmpi/, which scripts/setup.sh makes beside .venv/). Ever
 the one a single MPICH-built process writes; a rank killed with kill -9 is resumed from; and
 mpirun's own signals do what docs/CLUSTER.md says.
 
-Open MPI's mpirun differs from MPICH's hydra in two ways these tests hold it to: it forwards
-SIGUSR1 to the ranks (a graceful stop, exit 3) but answers SIGTERM and SIGINT by killing the
-ranks about two seconds later (what was confirmed is kept; the next run redoes the rest); and
-an mpi4py built with MPICH that it starts sees a world of one process, which fbm-campaign
-refuses, naming the two libraries.
+Open MPI's mpirun differs from MPICH's hydra in two ways these tests hold it to: it stops a
+run gracefully only on SIGUSR1, which it passes on to the ranks (exit 3), while SIGTERM and
+Ctrl-C's SIGINT, passed on as SIGTERM, are followed about two seconds later by a kill of every
+rank (what was confirmed is kept; the next run redoes the rest); and an mpi4py built with
+MPICH that it starts sees a world of one process, which fbm-campaign refuses, naming the two
+libraries.
 """
 import os
 import signal
@@ -18,7 +19,8 @@ import h5py
 import pytest
 
 from campaign.manifest import read_events
-from conftest import assert_files_equal, open_mpi_launcher, run_campaign_cli, write_spec
+from conftest import (assert_files_equal, open_mpi_launcher, rank_pids, run_campaign_cli,
+                      wait_for_done, write_spec)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OMPI_PY = os.path.join(ROOT, ".venv-openmpi", "bin", "python")
@@ -52,7 +54,8 @@ def warm_numba_cache():
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """The small spec run in one process of the MPICH environment."""
+    """The small spec run in one process of the environment pytest runs in (under `make
+    test`, .venv/ with MPICH)."""
     folder = tmp_path_factory.mktemp("reference")
     run_campaign_cli("run", write_spec(str(folder)), check=0)
     return str(folder / "t.h5")
@@ -79,19 +82,6 @@ def _start(spec, *args, slow=SLOW):
                             env=dict(os.environ, **slow))
 
 
-def _wait_for_done(manifest, n, proc, timeout=120):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        done = sum(e["event"] == "done" for e in read_events(manifest))
-        if done >= n:
-            return done
-        if proc.poll() is not None:
-            pytest.fail(f"campaign ended (exit {proc.returncode}) before {n} tasks were done: "
-                        f"{proc.stderr.read()}")
-        time.sleep(0.02)
-    pytest.fail("timed out waiting for tasks")
-
-
 def _end(proc, spec):
     try:
         return proc.communicate(timeout=60)[1]
@@ -103,7 +93,8 @@ def _end(proc, spec):
 
 def _resume_and_compare(spec, out, reference, n_done):
     starts_before = sum(e.get("phase") == "start" for e in read_events(out + ".manifest"))
-    run_campaign_cli("verify", out)                         # readable as it was left
+    p = run_campaign_cli("verify", out)                     # readable as it was left
+    assert p.returncode in (0, 1) and "finished task(s) verified" in p.stdout, p.stderr
     p = run("run", spec)
     assert p.returncode == 0, p.stderr
     starts = [e for e in read_events(out + ".manifest") if e.get("phase") == "start"]
@@ -113,26 +104,13 @@ def _resume_and_compare(spec, out, reference, n_done):
     run_campaign_cli("verify", out, check=0)
 
 
-def _rank_pid(spec, rank):
-    for pid in subprocess.run(["pgrep", "-f", spec], capture_output=True,
-                              text=True).stdout.split():
-        try:
-            with open(f"/proc/{pid}/environ", "rb") as fh:
-                env = fh.read().split(b"\0")
-        except OSError:
-            continue
-        if f"OMPI_COMM_WORLD_RANK={rank}".encode() in env:
-            return int(pid)
-    pytest.fail(f"no rank {rank} of {spec} found")
-
-
 @pytest.mark.parametrize("store", STORES)
 def test_kill_9_of_a_worker_and_resume(tmp_path, store, reference):
     spec = write_spec(str(tmp_path))
     out = str(tmp_path / "t.h5")
     proc = _start(spec, "--store", store)
-    _wait_for_done(out + ".manifest", 3, proc)
-    os.kill(_rank_pid(spec, 2), signal.SIGKILL)
+    wait_for_done(out + ".manifest", 3, proc)
+    os.kill(rank_pids(spec)[2], signal.SIGKILL)
     _end(proc, spec)
     assert proc.returncode != 0                 # mpirun ends the job when a rank dies
     n_done = sum(e["event"] == "done" for e in read_events(out + ".manifest"))
@@ -145,7 +123,7 @@ def test_sigusr1_to_mpirun_stops_gracefully(tmp_path, reference):
     spec = write_spec(str(tmp_path))
     out = str(tmp_path / "t.h5")
     proc = _start(spec)
-    _wait_for_done(out + ".manifest", 3, proc)
+    wait_for_done(out + ".manifest", 3, proc)
     proc.send_signal(signal.SIGUSR1)
     err = _end(proc, spec)
     assert proc.returncode == 3, err
@@ -157,20 +135,29 @@ def test_sigusr1_to_mpirun_stops_gracefully(tmp_path, reference):
     _resume_and_compare(spec, out, reference, n_done)
 
 
-def test_sigterm_to_mpirun_kills_the_ranks_and_the_run_resumes(tmp_path, reference):
-    """mpirun passes SIGTERM on to the ranks and kills them about two seconds later, drained
-    or not (measured: 2.0 s, exit 1, with tasks of 0.5 s in flight): what was confirmed
-    stays, and the next run finishes the rest."""
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_sigterm_or_ctrl_c_to_mpirun_kills_the_ranks_and_the_run_resumes(tmp_path, reference,
+                                                                         sig):
+    """mpirun passes SIGTERM (and Ctrl-C's SIGINT) on to the ranks, then kills them about two
+    seconds later, drained or not: with tasks of 3 s in flight the run cannot end itself, so
+    mpirun exits 1 and the manifest has no end for the run. What was confirmed stays, and the
+    next run finishes the rest."""
     spec = write_spec(str(tmp_path))
     out = str(tmp_path / "t.h5")
-    proc = _start(spec, slow={"FBMSWEEP_INJECT": "sleep0.5:*"})    # 18 tasks: 4.5 s
-    _wait_for_done(out + ".manifest", 3, proc)
+    proc = _start(spec, "--bundle-seconds", "0", slow={"FBMSWEEP_INJECT": "sleep3:*"})
+    wait_for_done(out + ".manifest", 2, proc)
     t0 = time.time()
-    proc.send_signal(signal.SIGTERM)
-    _end(proc, spec)
-    assert proc.returncode != 0 and time.time() - t0 < 30
-    n_done = sum(e["event"] == "done" for e in read_events(out + ".manifest"))
-    assert n_done < 18, "the signal came too late to test anything"
+    proc.send_signal(sig)
+    err = _end(proc, spec)
+    took = time.time() - t0
+    # (the manager's "stopping: signal SIGTERM" reached mpirun's output with tasks of 0.5 s
+    # and not with these: no assertion on it)
+    assert proc.returncode == 1 and 1.0 < took < 30, (proc.returncode, took, err)
+    events = read_events(out + ".manifest")
+    last_start = max(i for i, e in enumerate(events) if e.get("phase") == "start")
+    assert not any(e.get("phase") == "end" for e in events[last_start:])
+    n_done = sum(e["event"] == "done" for e in events)
+    assert n_done < 18
     _resume_and_compare(spec, out, reference, n_done)
 
 

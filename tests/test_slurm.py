@@ -3,11 +3,11 @@
 Every job goes through ``sbatch jobs/slurm.sbatch SPEC`` with the script's defaults, changing
 only what a 1-minute allocation needs: ranks, time, and the warning's lead (FBMSWEEP_LEAD and
 --signal, which must agree); one more runs the signalled case under Open MPI, as
-docs/CLUSTER.md tells its users to (``srun --mpi=pmix``, the environment of .venv-openmpi/).
-The six jobs are submitted together and run side by side on the one node, so the whole module takes about as long as its longest job (a few minutes); each test
-then waits for its own job. Time limits are whole minutes and checked every ~30 s, so a
-1-minute job is warned 10-28 s after its start and killed 83-88 s after it: every assertion
-holds across that spread.
+docs/CLUSTER.md tells its users to (``srun --mpi=pmix``, the environment .venv-openmpi/).
+The six jobs are submitted together and run side by side on the one node, so the whole
+module takes about as long as its longest job (a few minutes); each test then waits for its
+own job. Time limits are whole minutes and checked every ~30 s, so a 1-minute job is warned
+10-28 s after its start and killed 83-88 s after it: every assertion holds across that spread.
 """
 import os
 import re
@@ -27,6 +27,11 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SBATCH = os.path.join(REPO, "jobs", "slurm.sbatch")
 VENV = os.path.dirname(os.path.dirname(sys.executable))
 OPENMPI_VENV = os.path.join(REPO, ".venv-openmpi")
+# Open MPI's ranks join through Slurm's PMIx plugin (srun --mpi=pmix), which Debian's Slurm
+# has once libpmix2 is installed (it comes with Open MPI).
+OPENMPI = os.path.exists(os.path.join(OPENMPI_VENV, "bin", "python")) and any(
+    n.startswith("mpi_pmix") for n in os.listdir("/usr/lib/x86_64-linux-gnu/slurm-wlm")
+    if os.path.isdir("/usr/lib/x86_64-linux-gnu/slurm-wlm"))
 
 # The long campaigns of cases 2 and 3: small tasks made to take 0.25 s each by sleeping first
 # (FBMSWEEP_INJECT), so that their length is set by the clock, not by how busy the two cores
@@ -75,7 +80,7 @@ def _sbatch(cluster, folder, spec, *options, script=SBATCH, env=None):
 
 @pytest.fixture(scope="module")
 def jobs(cluster, tmp_path_factory):
-    """Submit all five cases at once; one-process references of the long campaigns."""
+    """Submit all six cases at once; one-process references of the long campaigns."""
     out = {}
     case = {}
     for name in ("small", "signal", "nosignal", "toolong", "singleton", "openmpi"):
@@ -104,7 +109,7 @@ def jobs(cluster, tmp_path_factory):
                               "--signal=USR1@30", env={"FBMSWEEP_LEAD": "30"}), spec)
 
     # The signalled case again under Open MPI: Slurm's warning must reach its ranks too.
-    if os.path.exists(os.path.join(OPENMPI_VENV, "bin", "python")):
+    if OPENMPI:
         spec = write_spec(case["openmpi"], name="long", **LONG["signal"])
         out["openmpi"] = (_sbatch(cluster, case["openmpi"], spec, "--ntasks=3", "--time=2",
                                   "--signal=USR1@30",
@@ -178,8 +183,8 @@ def test_signalled_campaign_requeues_and_completes(cluster, jobs):
     assert ends and all(e["exit_code"] in (0, 3) for e in ends)
 
 
-@pytest.mark.skipif(not os.path.exists(os.path.join(OPENMPI_VENV, "bin", "python")),
-                    reason="no .venv-openmpi/ (scripts/setup.sh makes it)")
+@pytest.mark.skipif(not OPENMPI, reason="no .venv-openmpi/ (scripts/setup.sh makes it) or no "
+                    "PMIx plugin in Slurm")
 def test_signalled_campaign_requeues_and_completes_under_open_mpi(cluster, jobs):
     info, text, spec, h5 = _finish(cluster, jobs, "openmpi", 480)
     _assert_resumed_to_completion(info, text, h5, jobs[1]["signal"], 800)
