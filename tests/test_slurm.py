@@ -10,6 +10,7 @@ own job. Time limits are whole minutes and checked every ~30 s, so a 1-minute jo
 10-28 s after its start and killed 83-88 s after it: every assertion holds across that spread.
 """
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -27,11 +28,16 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SBATCH = os.path.join(REPO, "jobs", "slurm.sbatch")
 VENV = os.path.dirname(os.path.dirname(sys.executable))
 OPENMPI_VENV = os.path.join(REPO, ".venv-openmpi")
-# Open MPI's ranks join through Slurm's PMIx plugin (srun --mpi=pmix), which Debian's Slurm
-# has once libpmix2 is installed (it comes with Open MPI).
-OPENMPI = os.path.exists(os.path.join(OPENMPI_VENV, "bin", "python")) and any(
-    n.startswith("mpi_pmix") for n in os.listdir("/usr/lib/x86_64-linux-gnu/slurm-wlm")
-    if os.path.isdir("/usr/lib/x86_64-linux-gnu/slurm-wlm"))
+
+
+def _slurm_has_pmix():
+    """Whether Slurm has its PMIx plugin (srun --mpi=pmix), through which Open MPI's ranks
+    join; Debian's has it once libpmix2 is installed (it comes with Open MPI)."""
+    plugins = f"/usr/lib/{platform.machine()}-linux-gnu/slurm-wlm"
+    return os.path.isdir(plugins) and any(n.startswith("mpi_pmix") for n in os.listdir(plugins))
+
+
+OPENMPI = os.path.exists(os.path.join(OPENMPI_VENV, "bin", "python")) and _slurm_has_pmix()
 
 # The long campaigns of cases 2 and 3: small tasks made to take 0.25 s each by sleeping first
 # (FBMSWEEP_INJECT), so that their length is set by the clock, not by how busy the two cores
@@ -172,27 +178,29 @@ def _assert_resumed_to_completion(info, text, h5, reference, total):
     assert len(done) == len(set(done)) == total                 # no task done twice
 
 
-def test_signalled_campaign_requeues_and_completes(cluster, jobs):
-    info, text, spec, h5 = _finish(cluster, jobs, "signal", 480)
+def _assert_drained_on_the_warning_and_completed(cluster, jobs, case):
+    """The signalled case: drained on the warning, requeued, completed; (job text, file)."""
+    info, text, spec, h5 = _finish(cluster, jobs, case, 480)
     _assert_resumed_to_completion(info, text, h5, jobs[1]["signal"], 800)
     assert "stopping: signal SIGUSR1" in text                   # drained on the warning
+    ends = [e for e in read_events(h5 + ".manifest") if e.get("phase") == "end"]
+    assert ends and all(e["exit_code"] in (0, 3) for e in ends)
+    return text, h5
+
+
+def test_signalled_campaign_requeues_and_completes(cluster, jobs):
+    text, _ = _assert_drained_on_the_warning_and_completed(cluster, jobs, "signal")
     # slurmstepd's "*** STEP j.0 ON node CANCELLED AT time ***" would follow a SIGTERM warning
     # although the step runs on; "... CANCELLED AT time DUE TO JOB REQUEUE ***" is true.
     assert not re.search(r"STEP \S+ ON \S+ CANCELLED AT \S+ \*\*\*", text), text
-    ends = [e for e in read_events(h5 + ".manifest") if e.get("phase") == "end"]
-    assert ends and all(e["exit_code"] in (0, 3) for e in ends)
 
 
 @pytest.mark.skipif(not OPENMPI, reason="no .venv-openmpi/ (scripts/setup.sh makes it) or no "
                     "PMIx plugin in Slurm")
 def test_signalled_campaign_requeues_and_completes_under_open_mpi(cluster, jobs):
-    info, text, spec, h5 = _finish(cluster, jobs, "openmpi", 480)
-    _assert_resumed_to_completion(info, text, h5, jobs[1]["signal"], 800)
-    assert "stopping: signal SIGUSR1" in text
+    _, h5 = _assert_drained_on_the_warning_and_completed(cluster, jobs, "openmpi")
     with h5py.File(h5, "r") as f:
         assert f.attrs["mpi_library"].startswith("Open MPI v") and f.attrs["last_run_ranks"] == 3
-    ends = [e for e in read_events(h5 + ".manifest") if e.get("phase") == "end"]
-    assert ends and all(e["exit_code"] in (0, 3) for e in ends)
 
 
 def test_killed_at_the_limit_still_completes(cluster, jobs):
