@@ -54,11 +54,13 @@ def _parser():
                         "with MPI); funnel: workers send results to rank 0, which writes. "
                         "auto: parallel when available and there are several ranks")
     s.add_argument("--time-limit", type=parse_duration, default=None, metavar="DURATION",
-                   help="start no task that would not finish within this time (e.g. 2h30m)")
+                   help="start no task that would not finish within this time (e.g. 2h30m); "
+                        "at that time the tasks in flight get --grace, as after a stop "
+                        "signal, and the run ends (exit 3)")
     s.add_argument("--retry-failed", action="store_true", help="run failed tasks again")
     s.add_argument("--grace", type=parse_duration, default=300.0, metavar="DURATION",
-                   help="after SIGTERM/SIGINT/SIGUSR1, how long in-flight tasks may finish "
-                        "(default 5m)")
+                   help="after SIGTERM/SIGINT/SIGUSR1 or at --time-limit, how long "
+                        "in-flight tasks may finish (default 5m)")
     s.add_argument("--task-timeout", type=parse_duration, default=600.0, metavar="DURATION",
                    help="a task (or bundle of short tasks) running longer than this and than "
                         "--task-timeout-factor times its estimate is given up as hung, run "

@@ -130,8 +130,11 @@ class Manager:
     progress : Progress
     stop : StopFlag, installed by the caller for the whole run.
     deadline : time.time() by which every task must be finished, or None. No task is started
-        that the cost model says would not finish in time.
-    grace : seconds in-flight tasks get to finish after a stop signal.
+        that the cost model says would not finish in time, and once it has passed the tasks
+        still in flight get ``grace`` to finish, as after a stop signal: the run ends by
+        deadline + grace whether or not a signal reaches it (under Slurm, a launcher whose
+        ranks are outside every job step, as Open MPI's mpirun on one node, gets none).
+    grace : seconds in-flight tasks get to finish after a stop signal or the deadline.
     suspects : row indices to run first, isolated.
     bundle_seconds : a bundle holds tasks for about this long (0: one task per bundle).
     task_timeout, timeout_factor : a bundle may run ``max(task_timeout, timeout_factor x its
@@ -262,7 +265,7 @@ class Manager:
         return bundle
 
     def _no_fit(self, shortest, left):
-        self.stopped_by = "time limit (no pending task would finish in time)"
+        self.stopped_by = self.stopped_by or "time limit (no pending task would finish in time)"
         if not self.n_started and not self.too_long:
             # Nothing fits even at the start: running again with the same time cannot help.
             k = min(list(self.suspects) + [lane.positions[lane.next] for lane in self.lanes
@@ -302,6 +305,17 @@ class Manager:
             self.progress.message(f"stopping: {self.storage_error}; the results not yet "
                                   "confirmed will be redone")
 
+    def _stop_began(self, now):
+        """Whether the run must stop handing out and wind down: a stop signal came, or the
+        deadline has passed (which is noted as the reason, if nothing else was)."""
+        if self.stop.reason:
+            return True
+        if self.deadline is not None and now >= self.deadline:
+            self.stopped_by = self.stopped_by or "time limit reached"
+            self._announce_stop()
+            return True
+        return False
+
     def _announce_stop(self):
         if self.stopped_by and not self._announced:
             self._announced = True
@@ -332,7 +346,7 @@ class Manager:
                 fut = pool.submit(run_bundle, _message(bundle), spec, layout, 0)
                 began, stop_seen = time.time(), None
                 while not wait([fut], timeout=0.2).done:
-                    if self.stop.reason and stop_seen is None:
+                    if stop_seen is None and self._stop_began(time.time()):
                         stop_seen = time.time()
                         self._next_bundle()  # records why we stop
                         self._announce_stop()
@@ -428,7 +442,7 @@ class Manager:
                 if now - began > bundle["limit"] and w not in lost:
                     lost.add(w)
                     self._give_up(bundle)
-            if self.stop.reason and stop_seen is None:
+            if stop_seen is None and self._stop_began(now):
                 stop_seen = now
             if stop_seen is not None and now - stop_seen > self.grace and busy:
                 self.progress.message(

@@ -10,7 +10,9 @@
 # works as well, but then slurmstepd prints a "STEP ... CANCELLED" notice that is not true); the
 # manager hands out no more tasks, lets the ones in flight finish (--grace, half the lead),
 # closes the file and exits 3 ("incomplete"). The run also starts no task that would not finish
-# before the signal (--time-limit: the time left minus the lead). This script survives the
+# before the signal (--time-limit: the time left minus the lead), and at that time gives the
+# tasks in flight the same grace, signal or not (Open MPI's mpirun starts its ranks outside
+# every job step on one node, where the warning does not reach them). This script survives the
 # signal and the time-limit teardown (it traps SIGTERM and waits for the launcher), then
 # decides from the campaign itself:
 #
@@ -39,7 +41,8 @@
 # The virtual environment with fbmsweep installed (scripts/setup.sh makes .venv/).
 venv=${FBMSWEEP_VENV:-${SLURM_SUBMIT_DIR:-$PWD}/.venv}
 # How to start the ranks as one MPI world. MPICH: srun --mpi=pmi2 (or mpirun, which then
-# uses srun itself). Open MPI: "srun --mpi=pmix --wait=60" or "mpirun" (docs/CLUSTER.md).
+# uses srun itself). Open MPI: "srun --mpi=pmix --wait=60" or its own "mpirun" (Debian:
+# mpirun.openmpi; see docs/CLUSTER.md).
 # --wait=60: if a rank dies (a crash, the OOM killer), the others are ended a minute later
 # instead of waiting for it until the time limit; ranks that end normally end together.
 launch=${FBMSWEEP_LAUNCH:-srun --mpi=pmi2 --wait=60}

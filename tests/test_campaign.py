@@ -257,6 +257,33 @@ def test_time_limit(tmp_path):
     assert "3 of 3 tasks to do" in p.stderr
 
 
+@pytest.mark.parametrize("ranks,store", [(None, "funnel"), (3, "funnel"),
+                                         pytest.param(3, "parallel", marks=STORES[1].marks)])
+def test_the_time_limit_gives_tasks_in_flight_the_grace_then_ends_the_run(tmp_path, ranks,
+                                                                          store):
+    """At --time-limit the tasks still in flight get --grace, as after a stop signal, and the
+    run ends: so it is over by then under a launcher that Slurm's warning does not reach
+    (Open MPI's mpirun on one node). Tasks of 60 s, beyond the cost model's guess."""
+    spec = write_spec(str(tmp_path), gamma="[2.2]", L="[9]", realizations=4, maps=0)
+    out = str(tmp_path / "t.h5")
+    env = dict(os.environ, FBMSWEEP_INJECT="sleep60:*")
+    t0 = time.time()
+    p = subprocess.run(campaign_cmd("run", spec, "--store", store, "--time-limit", "8s",
+                                    "--grace", "1s", ranks=ranks),
+                       env=env, capture_output=True, text=True, timeout=120)
+    took = time.time() - t0
+    assert p.returncode == 3, p.stderr
+    assert "stopping: time limit reached; handing out no more tasks" in p.stderr
+    assert "grace period of 1 s over" in p.stderr
+    assert "run ended incomplete (time limit reached)" in p.stderr
+    assert took < 40, took                      # not the 60 s of a task
+    ends = [e for e in read_events(out + ".manifest") if e.get("phase") == "end"]
+    assert [e["exit_code"] for e in ends] == [3]          # the run's end is recorded
+    run_campaign_cli("verify", out, check=0)
+    p = run_campaign_cli("run", spec, "--store", store, ranks=ranks, check=0)
+    assert "4 of 4 tasks to do" in p.stderr
+
+
 @pytest.mark.parametrize("store", STORES)
 def test_failed_task_recorded_then_retried(tmp_path, store, reference):
     spec = write_spec(str(tmp_path))

@@ -2,9 +2,9 @@
 
 Every job goes through ``sbatch jobs/slurm.sbatch SPEC`` with the script's defaults, changing
 only what a 1-minute allocation needs: ranks, time, and the warning's lead (FBMSWEEP_LEAD and
---signal, which must agree); one more runs the signalled case under Open MPI, as
-docs/CLUSTER.md tells its users to (``srun --mpi=pmix``, the environment .venv-openmpi/).
-The six jobs are submitted together and run side by side on the one node, so the whole
+--signal, which must agree); two more run the signalled case under Open MPI, as
+docs/CLUSTER.md tells its users to (the environment .venv-openmpi/, ``srun --mpi=pmix`` or
+Open MPI's ``mpirun``). The seven jobs are submitted together and run side by side on the one node, so the whole
 module takes about as long as its longest job (a few minutes); each test then waits for its
 own job. Time limits are whole minutes and checked every ~30 s, so a 1-minute job is warned
 10-28 s after its start and killed 83-88 s after it: every assertion holds across that spread.
@@ -37,7 +37,12 @@ def _slurm_has_pmix():
     return os.path.isdir(plugins) and any(n.startswith("mpi_pmix") for n in os.listdir(plugins))
 
 
-OPENMPI = os.path.exists(os.path.join(OPENMPI_VENV, "bin", "python")) and _slurm_has_pmix()
+OPENMPI_BUILT = os.path.exists(os.path.join(OPENMPI_VENV, "bin", "python"))
+OPENMPI = OPENMPI_BUILT and _slurm_has_pmix()
+# Open MPI's own launcher (Debian names it mpirun.openmpi; `mpirun` is MPICH's here, as
+# scripts/setup.sh leaves the alternatives). As root it must be told that is intended.
+OPENMPI_MPIRUN = shutil.which("mpirun.openmpi") if OPENMPI_BUILT else None
+ROOT_OK = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
 
 # The long campaigns of cases 2 and 3: small tasks made to take 0.25 s each by sleeping first
 # (FBMSWEEP_INJECT), so that their length is set by the clock, not by how busy the two cores
@@ -89,7 +94,8 @@ def jobs(cluster, tmp_path_factory):
     """Submit all six cases at once; one-process references of the long campaigns."""
     out = {}
     case = {}
-    for name in ("small", "signal", "nosignal", "toolong", "singleton", "openmpi"):
+    for name in ("small", "signal", "nosignal", "toolong", "singleton", "openmpi",
+                 "openmpi-mpirun"):
         case[name] = str(tmp_path_factory.mktemp(name))
 
     spec = write_spec(case["small"], name="small")
@@ -122,6 +128,16 @@ def jobs(cluster, tmp_path_factory):
                                   env={"FBMSWEEP_LEAD": "30", "FBMSWEEP_VENV": OPENMPI_VENV,
                                        "FBMSWEEP_LAUNCH": "srun --mpi=pmix --wait=60",
                                        **SLOW}), spec)
+
+    # And under Open MPI's mpirun, which starts the ranks on this node itself, outside every
+    # job step: Slurm's warning does not reach them, and the run ends by its --time-limit.
+    if OPENMPI_MPIRUN:
+        spec = write_spec(case["openmpi-mpirun"], name="long", **LONG["signal"])
+        out["openmpi-mpirun"] = (
+            _sbatch(cluster, case["openmpi-mpirun"], spec, "--ntasks=3", "--time=2",
+                    "--signal=USR1@30",
+                    env={"FBMSWEEP_LEAD": "30", "FBMSWEEP_VENV": OPENMPI_VENV,
+                         "FBMSWEEP_LAUNCH": OPENMPI_MPIRUN, **ROOT_OK, **SLOW}), spec)
 
     spec = write_spec(case["singleton"], name="single")
     out["singleton"] = (_sbatch(cluster, case["singleton"], spec, "--ntasks=3", "--time=10",
@@ -199,6 +215,20 @@ def test_signalled_campaign_requeues_and_completes(cluster, jobs):
                     "PMIx plugin in Slurm")
 def test_signalled_campaign_requeues_and_completes_under_open_mpi(cluster, jobs):
     _, h5 = _assert_drained_on_the_warning_and_completed(cluster, jobs, "openmpi")
+    with h5py.File(h5, "r") as f:
+        assert f.attrs["mpi_library"].startswith("Open MPI v") and f.attrs["last_run_ranks"] == 3
+
+
+@pytest.mark.skipif(not OPENMPI_MPIRUN, reason="no .venv-openmpi/ or no mpirun.openmpi "
+                    "(scripts/setup.sh installs and builds both)")
+def test_campaign_under_open_mpis_mpirun_ends_by_its_time_limit_and_completes(cluster, jobs):
+    info, text, spec, h5 = _finish(cluster, jobs, "openmpi-mpirun", 480)
+    _assert_resumed_to_completion(info, text, h5, jobs[1]["signal"], 800)
+    # The ranks never see the warning; the run's own clock stops it, before the limit.
+    assert "stopping: signal" not in text and "stopping: time limit" in text, text
+    assert "DUE TO TIME LIMIT" not in text
+    ends = [e for e in read_events(h5 + ".manifest") if e.get("phase") == "end"]
+    assert ends and all(e["exit_code"] in (0, 3) for e in ends)
     with h5py.File(h5, "r") as f:
         assert f.attrs["mpi_library"].startswith("Open MPI v") and f.attrs["last_run_ranks"] == 3
 
