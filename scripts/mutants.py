@@ -188,6 +188,10 @@ MUTANTS = [
            "            if new and os.path.exists(path):\n                os.remove(path)",
            "            if False:\n                os.remove(path)",
            ("tests/test_reliability.py", "-k", "during_a_new_layout and one-process")),
+    Mutant("the time limit gives tasks in flight no grace", "campaign/scheduler.py",
+           "        if self.deadline is not None and now >= self.deadline:",
+           "        if False:",
+           ("tests/test_campaign.py", "-k", "grace_then_ends and 3-funnel")),
     # -- analysis --
     Mutant("m1/m0 in place of m2/m1", "analysis/stats.py",
            'row["m2_over_m1"], row["m2_over_m1_err"] = bootstrap_ratio(m2, m1, n_boot, seed)',
