@@ -61,7 +61,7 @@ The flush runs scipy's FFT in object mode (``numba.objmode``); the rest is compi
 L = 1025 its two convolutions (the pending loads, the intact map) run as one complex
 transform, faster at those sizes (:func:`_flush_py`). The FFT's rounding depends on the scipy
 build, so the fast method is reproducible bit for bit on a given installation, not across
-them (the direct method is, on any IEEE-754 machine).
+them (the direct method is, on any machine with the same C math library: :mod:`sim.libm`).
 """
 import math
 
@@ -69,6 +69,7 @@ import numpy as np
 import scipy.fft
 from numba import njit, objmode
 
+from .libm import power
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
                       check_thresholds, distance_grid, kernel_table, new_records,
                       remove_failing, stop_if_certain, threshold_sum, trimmed)
@@ -1293,8 +1294,7 @@ def _bound_tables(L, gamma, kmin, rnext, B, k, zero):
 
     def bound(dy, dx):
         dist = np.sqrt(np.asarray(dy, dtype=np.float64) ** 2 + np.asarray(dx) ** 2)
-        with np.errstate(divide="ignore"):
-            v = np.power(np.maximum(dist, rnext), -float(gamma)) - kmin
+        v = power(np.maximum(dist, rnext), -float(gamma)) - kmin
         return np.maximum(v, 0.0) * (1.0 + _BOUND_SLACK)
 
     d = np.arange(D1)

@@ -13,12 +13,15 @@ Conventions shared by every kernel here
   fiber has margin +inf, which absorbs every later update without a branch.
 
 The kernels do not use fastmath: summation order is fixed in the source, so a realization is
-bit-for-bit identical on every IEEE-754 machine, whatever its vector width.
+bit-for-bit identical on every IEEE-754 machine, whatever its vector width, given the same
+thresholds and kernel table; those come from the C library's log1p and pow on every CPU
+(:mod:`sim.libm`).
 """
 import numpy as np
 from numba import njit
 
 from .disorder import THRESHOLD_MAX
+from .libm import power
 
 _LANES = 8  # independent partial sums per row: ILP for the reduction, fixed order for rounding
 
@@ -379,12 +382,11 @@ def kernel_table(L, gamma):
     """The table ``ktab[dy, k] = K(r)`` with r the minimum-image distance of (dy, k mod L).
 
     Shape (L, 2L), float64, read-only; K(r) = r**-gamma for r > 0 and K(0) = 0, so a fiber
-    never sends load to itself. Built once per (L, gamma), with numpy's correctly rounded
-    ``sqrt`` and ``power``.
+    never sends load to itself. Built once per (L, gamma), with the correctly rounded ``sqrt``
+    and the C library's ``pow`` on every CPU (:mod:`sim.libm`).
     """
     r = distance_grid(L)
-    with np.errstate(divide="ignore"):
-        k = np.where(r > 0.0, np.power(r, -float(gamma)), 0.0)
+    k = np.where(r > 0.0, power(np.where(r > 0.0, r, 1.0), -float(gamma)), 0.0)
     table = np.ascontiguousarray(np.concatenate([k, k], axis=1))
     table.setflags(write=False)
     return table

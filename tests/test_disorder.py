@@ -29,12 +29,26 @@ def _kwargs(d):
     return dict(distribution=d.distribution, rho=d.rho, sigma0=d.sigma0, low=d.low, high=d.high)
 
 
+def _c_power(x, e):
+    """x ** e by the C library (Python's math), with the exact shortcuts of numpy's power."""
+    if e == 0.5:
+        return math.sqrt(x)
+    if e == 2.0:
+        return x * x
+    if e == -1.0:
+        return 1.0 / x
+    return math.pow(x, e)
+
+
 @pytest.mark.parametrize("d", DISORDERS, ids=IDS)
 def test_draw_is_the_inverse_transform_of_the_same_u(d):
+    """By the C library's log1p and pow, value by value: the same on every CPU (numpy's own
+    log1p and power take SVML's on CPUs with AVX-512, which differs in the last bit)."""
     u = np.random.default_rng(7).random(81)
     th = sim.draw_thresholds(9, 7, d)
     if d.distribution == "weibull":
-        np.testing.assert_array_equal(th, d.sigma0 * (-np.log1p(-u)) ** (1.0 / d.rho))
+        want = [d.sigma0 * _c_power(-math.log1p(-x), 1.0 / d.rho) for x in u.tolist()]
+        np.testing.assert_array_equal(th, np.array(want))
     else:
         np.testing.assert_array_equal(th, d.low + (d.high - d.low) * u)
     # simulate(seed=...) draws exactly these
@@ -43,6 +57,25 @@ def test_draw_is_the_inverse_transform_of_the_same_u(d):
     assert real.sigma_c == ref.sigma_c
     np.testing.assert_array_equal(real.avalanche_sizes, ref.avalanche_sizes)
     assert real.disorder == d and real.summary()["distribution"] == d.distribution
+
+
+@pytest.mark.parametrize("rho", [2.0, 1.0, 5.0, 0.5, 1.5])
+def test_thresholds_come_from_the_c_library_on_every_cpu(rho):
+    """Many values at once, each as the C library computes it."""
+    u = np.random.default_rng(11).random(20000)
+    th = Disorder("weibull", rho, 1.0).from_uniform(u)
+    want = [_c_power(-math.log1p(-x), 1.0 / rho) for x in u.tolist()]
+    np.testing.assert_array_equal(th, np.array(want))
+
+
+@pytest.mark.parametrize("gamma", [0.0, 0.5, 1.0, 2.0, 2.2, 3.0, 9.0])
+def test_the_kernel_comes_from_the_c_library_on_every_cpu(gamma):
+    from sim.kernels import distance_grid, kernel_table
+    L = 65
+    k = kernel_table(L, gamma)
+    want = [_c_power(x, -gamma) if x > 0 else 0.0 for x in distance_grid(L).ravel().tolist()]
+    np.testing.assert_array_equal(k[:, :L].ravel(), np.array(want))
+    np.testing.assert_array_equal(k[:, L:], k[:, :L])
 
 
 def test_realizations_are_coupled_across_distributions():

@@ -7,7 +7,10 @@ format. A change to any of them changes every number of docs/REPRODUCTION.md and
 every user's resumed campaign: if it is deliberate, update these values in the same commit and
 say so in the changelog of docs/FORMAT.md ("Changes that alter results").
 
-The direct method is pinned to the bit on any IEEE-754 machine. The fast method's FFT rounding
+The direct method is pinned to the bit on any x86-64 machine with glibc's libm (its thresholds
+and kernel come from the C library's log1p and pow on every CPU, sim/libm.py; until
+docs/FORMAT.md's change of 2026-12-17 numpy's, which took Intel's SVML on CPUs with AVX-512
+and gave the values these replace there). The fast method's FFT rounding
 depends on the scipy build, so its sigma_c is pinned to 1e-12 relative, its avalanche sequence
 (count, m2, broken map) exactly.
 """
@@ -24,9 +27,9 @@ from campaign.tasks import task_seed, task_seeds
 GOLDEN = [
     (9, 0.0, 0, "direct", 1350631901345998395, "0x1.d817535738365p-2", 16, 46, "7155f2670d777d18"),
     (17, 2.2, 1, "direct", 3852653252720033027, "0x1.bb8fc8fbc2033p-2", 67, 2260, "1dde37d2176ca938"),
-    (33, 9.0, 2, "direct", 15844368268327807713, "0x1.6352c34fda195p-2", 121, 458, "dc20a42f03a658dd"),
+    (33, 9.0, 2, "direct", 15844368268327807713, "0x1.6352c34fda196p-2", 121, 458, "dc20a42f03a658dd"),
     (33, 3.0, 4, "direct", 8380567933072568300, "0x1.a2d9f8e094c0bp-2", 201, 8635, "93f8dd7250ff1e29"),
-    (65, 2.2, 0, "direct", 3911997405563050699, "0x1.b2da10f23e89ep-2", 853, 23014, "b3dc700eff605ca6"),
+    (65, 2.2, 0, "direct", 3911997405563050699, "0x1.b2da10f23e8a1p-2", 853, 23014, "b3dc700eff605ca6"),
     (65, 2.2, 0, "fast", 3911997405563050699, "0x1.b2da10f23e8b5p-2", 853, 23014, "b3dc700eff605ca6"),
     (129, 1.0, 3, "fast", 12369853656621844874, "0x1.b8eabfeccf52fp-2", 3563, 60190, "d84c97abcb9beff7"),
     (97, 9.0, 1, "fast", 10064137348932737971, "0x1.36fdf954faeb6p-2", 919, 2901, "153a45c0edf31475"),
@@ -56,8 +59,8 @@ def test_golden_seeds_of_the_derivation():
     assert task_seed(2**63 - 1, 16385, 10**7 - 1) == 13359059098231579487
 
 
-@pytest.mark.parametrize("L, gamma, r, maps, want", [(17, 2.2, 1, 1, b"0b6e0ff3c97986e0"),
-                                                     (33, 9.0, 2, 0, b"7e904e4066be80b6")])
+@pytest.mark.parametrize("L, gamma, r, maps, want", [(17, 2.2, 1, 1, b"cfae8df64f38ecd9"),
+                                                     (33, 9.0, 2, 0, b"8660a0458385063f")])
 def test_golden_row_checksums(L, gamma, r, maps, want):
     """The checksum of a finished row: its fields, histograms, stress and map, as stored."""
     row = np.zeros(1, IDENTITY_DTYPE)[0]
