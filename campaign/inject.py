@@ -11,7 +11,9 @@ exit           ``os._exit(77)``: the process vanishes without a word
 crash          SIGSEGV to the process, as a crashing C extension would
 kill           SIGKILL to the process, as the kernel's out-of-memory killer would
 hang           sleeps for ever
-sleepSECONDS   sleeps SECONDS (a float), then runs the task as usual
+sleepSECONDS   sleeps SECONDS (a float), then runs the task as usual; the sleep counts in the
+               task's ``wall_time``, as a task that long would (the run scales its cost
+               model, and so its bundles, by what tasks took)
 =============  ===============================================================================
 
 Example: ``FBMSWEEP_INJECT="raise:L9-g0.0-r0;sleep0.2:*"``. A malformed value is ignored with a
@@ -46,7 +48,9 @@ def _rules(text):
 
 
 def inject(task_id, environ=None):
-    """Do to the calling process what ``FBMSWEEP_INJECT`` asks for ``task_id``, if anything."""
+    """Do to the calling process what ``FBMSWEEP_INJECT`` asks for ``task_id``, if anything.
+    Returns the seconds it slept (0.0 if it did not)."""
+    slept = 0.0
     text = (os.environ if environ is None else environ).get(ENV, "")
     for kind, tasks in _rules(text):
         if task_id not in tasks and "*" not in tasks:
@@ -54,6 +58,7 @@ def inject(task_id, environ=None):
         m = _SLEEP.match(kind)
         if m:
             time.sleep(float(m.group(1)))
+            slept += float(m.group(1))
         elif kind == "raise":
             raise RuntimeError(f"failure injected by {ENV}")
         elif kind == "systemexit":
@@ -66,3 +71,4 @@ def inject(task_id, environ=None):
         elif kind == "hang":
             while True:
                 time.sleep(3600)
+    return slept

@@ -12,6 +12,7 @@ and leaves with ``os._exit``. Rows are written by the worker (parallel store) or
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import select
@@ -33,12 +34,13 @@ HOST = socket.gethostname()
 
 def simulate_task(row, spec):
     """The Realization of one task row (``FBMSWEEP_INJECT`` may make it raise, crash, hang or
-    sleep first: :mod:`campaign.inject`)."""
-    inject(row["id"].decode())
+    sleep first: :mod:`campaign.inject`; a sleep counts in its ``wall_time``)."""
+    slept = inject(row["id"].decode())
     d = spec.disorder
-    return sim.simulate(int(row["L"]), float(row["gamma"]), seed=int(row["seed"]),
+    real = sim.simulate(int(row["L"]), float(row["gamma"]), seed=int(row["seed"]),
                         method=spec.method, distribution=d.distribution, rho=d.rho,
                         sigma0=d.sigma0, low=d.low, high=d.high)
+    return dataclasses.replace(real, wall_time=real.wall_time + slept) if slept else real
 
 
 def run_task(row, spec, layout, rank):
