@@ -1,4 +1,6 @@
 """The numba simulator against the plain-numpy reference, the exact GLS formula and invariants."""
+import math
+
 import numpy as np
 import pytest
 
@@ -127,8 +129,9 @@ def test_realization_fields():
 
 def test_weibull_thresholds_follow_spec():
     u = np.random.default_rng(3).random(25)
+    # The C library's log1p (Python's math), not numpy's: that takes SVML's on AVX-512 CPUs.
     np.testing.assert_array_equal(sim.weibull_thresholds(5, 2.0, 3),
-                                  (-np.log1p(-u)) ** 0.5)
+                                  np.array([math.sqrt(-math.log1p(-x)) for x in u.tolist()]))
     th = sim.weibull_thresholds(257, 2.0, seed=0, sigma0=1.5)
     # Mean of Weibull(rho=2, sigma0) is sigma0 * Gamma(1.5) = sigma0 * sqrt(pi)/2.
     assert th.mean() == pytest.approx(1.5 * np.sqrt(np.pi) / 2, rel=0.01)

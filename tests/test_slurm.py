@@ -4,9 +4,9 @@ Every job goes through ``sbatch jobs/slurm.sbatch SPEC`` with the script's defau
 only what a 1-minute allocation needs: ranks, time, and the warning's lead (FBMSWEEP_LEAD and
 --signal, which must agree); two more run the signalled case under Open MPI, as
 docs/CLUSTER.md tells its users to (the environment .venv-openmpi/, ``srun --mpi=pmix`` or
-Open MPI's ``mpirun``). The seven jobs are submitted together and run side by side on the one node, so the whole
-module takes about as long as its longest job (a few minutes); each test then waits for its
-own job. Time limits are whole minutes and checked every ~30 s, so a 1-minute job is warned
+Open MPI's ``mpirun``). The seven jobs are submitted together and run side by side on the
+one node, so the whole module takes about as long as its longest job (a few minutes); each
+test then waits for its own job. Time limits are whole minutes and checked every ~30 s, so a 1-minute job is warned
 10-28 s after its start and killed 83-88 s after it: every assertion holds across that spread.
 """
 import os
@@ -91,7 +91,7 @@ def _sbatch(cluster, folder, spec, *options, script=SBATCH, env=None):
 
 @pytest.fixture(scope="module")
 def jobs(cluster, tmp_path_factory):
-    """Submit all six cases at once; one-process references of the long campaigns."""
+    """Submit all seven cases at once; one-process references of the long campaigns."""
     out = {}
     case = {}
     for name in ("small", "signal", "nosignal", "toolong", "singleton", "openmpi",
