@@ -11,18 +11,20 @@ for a scalar exponent (e = 0.5: the square root; 2: x * x; -1: 1 / x; the C libr
 is not correctly rounded there): so they give, bit for bit, what numpy gives where it uses the
 C library. glibc's ``log1p`` is one routine on every x86-64
 CPU; its ``pow`` has a path for CPUs with FMA (every x86-64 CPU since 2013) and one without,
-which may round a few values in a million differently.
+which may round a few values in a million differently. Where numba itself would vectorise
+these loops with SVML (Intel's ``icc_rt`` installed: ``numba.config.USING_SVML``), they run
+value by value through Python's ``math`` instead, the same C library, only slower.
 """
 import math
 
+import numba
 import numpy as np
 from numba import njit
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _scalar_power(x, e):
-    """x ** e as numpy's power with a scalar exponent computes it (its exact shortcuts).
-    x > 0 where e = -1 (numba raises on a division by zero)."""
+    """x ** e as numpy 2's power with a scalar exponent computes it (its exact shortcuts)."""
     if e == 0.5:
         return math.sqrt(x)
     if e == 2.0:
@@ -32,30 +34,49 @@ def _scalar_power(x, e):
     return math.pow(x, e)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _weibull(u, sigma0, e, out):
     for i in range(u.size):
         out[i] = sigma0 * _scalar_power(-math.log1p(-u[i]), e)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _pow(x, e, out):
     for i in range(x.size):
         out[i] = _scalar_power(x[i], e)
 
 
+def _py_scalar_power(x, e):
+    """_scalar_power in Python (numba's SVML would not reach it)."""
+    if e == 0.5:
+        return math.sqrt(x)
+    if e == 2.0:
+        return x * x
+    if e == -1.0:
+        return 1.0 / x if x != 0.0 else math.inf
+    return math.pow(x, e) if x != 0.0 or e >= 0.0 else math.inf
+
+
+def _elementwise(x, compiled, python):
+    """``compiled(flat x, out)``, or where numba uses SVML, ``python`` value by value; the
+    shape of x kept (a 0-d x gives a float)."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.empty(x.shape)
+    if numba.config.USING_SVML:
+        out.reshape(-1)[:] = [python(v) for v in x.reshape(-1).tolist()]
+    else:
+        compiled(np.ascontiguousarray(x).reshape(-1), out.reshape(-1))
+    return out if out.ndim else out[()]
+
+
 def weibull_from_uniform(u, sigma0, rho):
     """``sigma0 * (-log1p(-u)) ** (1 / rho)``, float64 like u, by the C library."""
-    u = np.ascontiguousarray(u, dtype=np.float64)
-    out = np.empty_like(u)
-    _weibull(u.reshape(-1), float(sigma0), 1.0 / float(rho), out.reshape(-1))
-    return out
+    sigma0, e = float(sigma0), 1.0 / float(rho)
+    return _elementwise(u, lambda x, out: _weibull(x, sigma0, e, out),
+                        lambda v: sigma0 * _py_scalar_power(-math.log1p(-v), e))
 
 
 def power(x, e):
-    """``np.power(x, e)`` for float64 x and a scalar e, by the C library's ``pow`` (x > 0
-    where e = -1)."""
-    x = np.ascontiguousarray(x, dtype=np.float64)
-    out = np.empty_like(x)
-    _pow(x.reshape(-1), float(e), out.reshape(-1))
-    return out
+    """``np.power(x, e)`` for float64 x and a scalar e, by the C library's ``pow``."""
+    e = float(e)
+    return _elementwise(x, lambda v, out: _pow(v, e, out), lambda v: _py_scalar_power(v, e))

@@ -367,3 +367,24 @@ def test_realizations_per_L_refusals(tmp_path, realizations, match):
     path = write_spec(str(tmp_path), L="[9, 17]", realizations=realizations, maps=0)
     with pytest.raises(SpecError, match=match):
         load_spec(path)
+
+
+def test_the_value_by_value_path_where_numba_uses_svml_gives_the_same_bits(monkeypatch):
+    """With Intel's icc_rt, numba would vectorise the loops with SVML: they then run through
+    Python's math, the same C library, and must give the same values, shapes and scalars."""
+    import numba
+    from sim import libm
+    u = np.random.default_rng(5).random((30, 7))
+    r = np.random.default_rng(6).random(500) * 90.0 + 1.0
+    compiled = [libm.weibull_from_uniform(u, 1.3, rho) for rho in (2.0, 0.5, 3.0)]
+    compiled += [libm.power(r, -g) for g in (0.0, 0.5, 1.0, 2.0, 2.2, 9.0)]
+    monkeypatch.setattr(numba.config, "USING_SVML", True)
+    by_value = [libm.weibull_from_uniform(u, 1.3, rho) for rho in (2.0, 0.5, 3.0)]
+    by_value += [libm.power(r, -g) for g in (0.0, 0.5, 1.0, 2.0, 2.2, 9.0)]
+    for a, b in zip(compiled, by_value):
+        assert a.shape == b.shape
+        np.testing.assert_array_equal(a, b)
+    assert libm.power(4.0, 0.5) == 2.0 and isinstance(libm.power(4.0, 0.5), float)
+    monkeypatch.setattr(numba.config, "USING_SVML", False)
+    assert libm.power(4.0, 0.5) == 2.0 and isinstance(libm.power(4.0, 0.5), float)
+    assert libm.power(np.zeros(2), -1.0).tolist() == [math.inf, math.inf]
