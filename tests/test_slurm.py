@@ -6,8 +6,9 @@ only what a 1-minute allocation needs: ranks, time, and the warning's lead (FBMS
 docs/CLUSTER.md tells its users to (the environment .venv-openmpi/, ``srun --mpi=pmix`` or
 Open MPI's ``mpirun``). The seven jobs are submitted together and run side by side on the
 one node, so the whole module takes about as long as its longest job (a few minutes); each
-test then waits for its own job. Time limits are whole minutes and checked every ~30 s, so a 1-minute job is warned
-10-28 s after its start and killed 83-88 s after it: every assertion holds across that spread.
+test then waits for its own job. Time limits are whole minutes and checked every ~30 s, so a
+1-minute job is warned 10-28 s after its start and killed 83-88 s after it: every assertion
+holds across that spread.
 """
 import os
 import platform
