@@ -25,8 +25,10 @@ simulate reports (the avalanches, the lifetimes but the catastrophic one's, the 
 up to its start); ``--to-the-end`` runs every realization to the last fiber and compares whole
 processes, as this benchmark did before 2026-12-15 (a baseline of ``--against`` from before
 3f447b5, which cannot stop, always runs to the end).
-``--fft-error L ...`` measures the flush's error against exact sums at random sites, by the
-route the fast method takes at each L (the constants behind its guard of the intact sums, and
+``--gathers L ...`` times a candidate's far field per pending term with the far kernel's table
+as its folded quarter and as its octant (``--gathers 257 513 1025 2049 4097 --L --repeats 7
+--no-memory --no-agreement``, about two minutes). ``--fft-error L ...`` measures the flush's
+error against exact sums at random sites, by the route the fast method takes at each L (the constants behind its guard of the intact sums, and
 the pending far field's error beside that of two real transforms; sim/fast.py). ``--check-L
 513 --check-seeds 3 --L`` checks the avalanche sequences against the direct method at L = 513
 for every ``--gamma`` on three seeds (15 to 25 minutes).
@@ -36,6 +38,7 @@ import atexit
 import importlib.util
 import math
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -100,7 +103,7 @@ def fast_at(rev):
     # stays beside it (sim/_cache.py may move it); a kill skips this
     path = os.path.join(folder, "fast_baseline.py")
     with open(path, "w") as f:
-        f.write(text.replace("from .kernels import", "from sim.kernels import"))
+        f.write(re.sub(r"^from \.(\w+) import", r"from sim.\1 import", text, flags=re.M))
     spec = importlib.util.spec_from_file_location("fast_baseline", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module         # numba's object mode looks its globals up there
@@ -229,6 +232,53 @@ def fft_error(args):
     print()
 
 
+def gathers(args):
+    """ns per pending term of a candidate's far field (sim.fast._add_far), by both layouts of
+    the far kernel's table, the folded quarter and the octant, at each L of --gathers: the
+    default pending list (random sites, random loads) summed for 2,000 candidates, one at a
+    time (as the drive promotes them) or four from the same 8 x 8 block (as a step does),
+    the two layouts in turn, median of --repeats. Both must give the same bits."""
+    print("## gathers: ns per pending term, the far kernel's table as its folded quarter or "
+          f"its octant (median of {args.repeats})\n")
+    print("| L | pending | quarter MB | octant MB | candidates a pass | quarter ns | "
+          "octant ns | octant faster |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    n = 2000
+    for L in args.gathers:
+        R, B, P = fast.default_params(L, 2.2)
+        rng = np.random.default_rng(L)
+        psy = rng.integers(0, L, P).astype(np.uint64)
+        psx = rng.integers(0, L, P).astype(np.uint64)
+        pc = rng.random(P)
+        layouts = [fast.far_layout(fast.fast_tables(L, 2.2, R, B, octant_table=o)[1], L)
+                   for o in (False, True)]
+        for group in (1, 4):
+            corner = rng.integers(0, L - 8, (2, n // group)).repeat(group, axis=1)
+            cy, cx = (corner + rng.integers(0, 8, (2, n))).astype(np.int32)
+
+            def run(table, FY, FX):
+                far, zs = np.zeros(n), np.zeros(n)
+                FY, FX = fast._unsigned(FY), fast._unsigned(FX)
+                for k in range(0, n, group):
+                    fast._add_far(cy, cx, far, zs, k, k + group, 0, P, P, table, L, psy, psx,
+                                  pc, FY, FX)
+                return far
+
+            if not np.array_equal(run(*layouts[0]), run(*layouts[1])):
+                raise SystemExit(f"L = {L}: the two layouts differ")
+            times = [[], []]
+            for _ in range(args.repeats):
+                for t, layout in zip(times, layouts):
+                    t0 = time.perf_counter()
+                    run(*layout)
+                    t.append(time.perf_counter() - t0)
+            q, o = (statistics.median(t) / (n * P) * 1e9 for t in times)
+            print(f"| {L} | {P} | {layouts[0][0].nbytes / 1e6:.1f} | "
+                  f"{layouts[1][0].nbytes / 1e6:.1f} | {group} | {q:.2f} | {o:.2f} | "
+                  f"{q / o:.2f} |", flush=True)
+    print()
+
+
 _MEM_SCRIPT = """
 import resource, sys
 import sim
@@ -320,6 +370,8 @@ def main(argv=None):
     p.add_argument("--fft-error", type=int, nargs="*", default=[], metavar="L",
                    help="measure the FFT convolution's error at these sizes")
     p.add_argument("--fft-sites", type=int, default=15, help="sites per map of --fft-error")
+    p.add_argument("--gathers", type=int, nargs="*", default=[], metavar="L",
+                   help="ns per pending term by both layouts of the far kernel's table")
     p.add_argument("--check-L", type=int, default=0, metavar="L",
                    help="also check the sequences against the direct method at this L, for "
                         "every --gamma, on --check-seeds seeds")
@@ -337,6 +389,8 @@ def main(argv=None):
     print(f"# fast method vs direct method\n# machine: {machine()}\n")
     if args.fft_error:
         fft_error(args)
+    if args.gathers:
+        gathers(args)
     if args.L:
         speed(args)
     if args.check_L:

@@ -42,7 +42,10 @@ times smaller than ktab).
 The innermost passes (a candidate's far field over the pending failures, a step's far fields
 to the candidates, the endgame's sums and transfers) advance four independent sums at a time
 and index with unsigned integers: each sum still takes its terms in its own order, so these
-are the bits of one sum at a time; tests hold them to that, bit for bit.
+are the bits of one sum at a time; tests hold them to that, bit for bit. Their terms are
+gathers from the far kernel's table, at random places: above L = OCTANT_ABOVE_L the table is
+kept as an octant (Kfar is symmetric in dx and dy), half the memory of the folded quarter, so
+that more of it stays in the caches; the values and their order are the same, so are the bits.
 
 Like the direct method, it can stop once the running avalanche is certain to break every fiber
 left (``stop_when_certain``, as :func:`sim.simulate` runs it; :func:`sim.kernels.
@@ -67,7 +70,8 @@ import math
 
 import numpy as np
 import scipy.fft
-from numba import njit, objmode
+from numba import njit, objmode, types
+from numba.extending import overload
 
 from .libm import power
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
@@ -103,6 +107,13 @@ _FFT_REL_ERR = 1e-15
 _FFT_REL_ERR_LARGE = 3e-15
 _FFT_LARGE_L = 1025
 Z_REL_TARGET = 1e-12
+# Above this size the far kernel's table is kept as an octant (:func:`octant`), half the
+# memory of the folded quarter that serves up to it: the same values, read in the same order,
+# so the same bits. Its index costs a few more operations a term: at L = 2049 (8.4 MB against
+# 4.2 MB) the octant's gathers were 2.4 to 2.9 times faster on an AMD EPYC with 32 MB of L3,
+# at 4097 (33.6 against 16.8 MB) the same, and at L <= 1025, where the quarter is at most
+# 2.1 MB, 0.75 to 0.97 times (bench_fast.py --gathers; bench/README.md).
+OCTANT_ABOVE_L = 1025
 # Once at most N / ENDGAME fibers are intact, the rest runs by the direct method over them.
 ENDGAME = 64
 # Once at most N / LISTED fibers are intact, an exact intact sum or transfer (O(N) each, for
@@ -175,11 +186,14 @@ def _unpack(z, inv, m, zbase):
 
 
 def kfar_grid(kfar, L):
-    """Kfar on the whole L x L torus, grid[dy, dx], from its folded quarter ``kfar`` (the
-    table of :func:`fast_tables`): for tests and benchmarks."""
-    h = L // 2 + 1
+    """Kfar on the whole L x L torus, grid[dy, dx], from the table of :func:`fast_tables`
+    (its folded quarter or its octant): for tests and benchmarks."""
     fold = np.minimum(np.arange(L), L - np.arange(L))
-    return kfar.reshape(h, h)[fold[:, None], fold[None, :]]
+    a, b = fold[:, None], fold[None, :]
+    if kfar.ndim == 2:
+        return kfar[a, b]
+    hi = np.maximum(a, b)
+    return kfar[hi * (hi + 1) // 2 + np.minimum(a, b)]
 
 
 @njit(cache=True, nogil=True)
@@ -208,7 +222,8 @@ def _zguard(far_scale, L, n_intact, scaled):
 def fold_tables(L):
     """FY[d + L] = h * min(|d|, L - |d|), FX[d + L] = min(|d|, L - |d|) for -L <= d < L, with
     h = L // 2 + 1: Kfar between rows y, y' and columns x, x' is kfar[FY[y - y' + L] +
-    FX[x - x' + L]], two lookups in tables of 2L entries that stay in the caches."""
+    FX[x - x' + L]] in a folded quarter, two lookups in tables of 2L entries that stay in the
+    caches (in the far kernel's octant, _kf reads FX alone)."""
     FY = np.empty(2 * L, dtype=np.int64)
     FX = np.empty(2 * L, dtype=np.int64)
     h = L // 2 + 1
@@ -219,10 +234,72 @@ def fold_tables(L):
     return FY, FX
 
 
-@njit(cache=True, nogil=True)
 def _unsigned(a):
-    """The same non-negative int64 values, seen as uint64 (the same memory)."""
-    return a.view(np.uint64)
+    """The same non-negative int64 values, seen as uint64 (the same memory); None stays None
+    (the octant's FY)."""
+    return None if a is None else a.view(np.uint64)
+
+
+@overload(_unsigned, inline="always")
+def _unsigned_typed(a):
+    if isinstance(a, types.NoneType):
+        return lambda a: None
+    return lambda a: a.view(np.uint64)
+
+
+def octant(quarter):
+    """The far kernel's folded quarter, ``quarter[a, b]`` for a, b in 0 ... L // 2, as the
+    flat octant table that :func:`_kf` reads with FY None: row max(a, b) of the lower
+    triangle, entry min(a, b), the rows in order. Kfar depends on the distance alone, so the
+    quarter is symmetric, exactly, and the octant holds the same values in half the memory:
+    more of it stays in the caches for the gathers of the pending far fields."""
+    if not np.array_equal(quarter, quarter.T):
+        raise ValueError("the far kernel's folded quarter is not symmetric")
+    return np.ascontiguousarray(quarter[np.tril_indices(quarter.shape[0])])
+
+
+def _quarter_layout(kfar, L):
+    FY, FX = fold_tables(L)
+    return kfar.reshape(kfar.size), FY, FX
+
+
+def _octant_layout(kfar, L):
+    return kfar, None, fold_tables(L)[1]
+
+
+def far_layout(kfar, L):
+    """(table, FY, FX) for :func:`_kf` from the table of :func:`fast_tables`: a folded
+    quarter (h x h) flat with FY, or an octant (flat) with FY None, a type of its own, so
+    that numba compiles the passes of each layout apart, with no test per term."""
+    return (_quarter_layout if kfar.ndim == 2 else _octant_layout)(kfar, L)
+
+
+@overload(far_layout)
+def _far_layout_typed(kfar, L):
+    return _quarter_layout if kfar.ndim == 2 else _octant_layout
+
+
+def _kf_quarter(kfar, FY, FX, iy, ix):
+    return kfar[FY[iy] + FX[ix]]
+
+
+def _kf_octant(kfar, FY, FX, iy, ix):
+    a = FX[iy]
+    b = FX[ix]
+    hi = max(a, b)
+    return kfar[((hi * hi + hi) >> 1) + (a + b - hi)]
+
+
+def _kf(kfar, FY, FX, iy, ix):
+    """Kfar between two sites whose rows differ by iy - L and columns by ix - L (table, FY
+    and FX from :func:`far_layout`): from the folded quarter, kfar[FY[iy] + FX[ix]], or with
+    FY None from the octant (:func:`octant`), at the folded distances FX[iy] and FX[ix]."""
+    return (_kf_octant if FY is None else _kf_quarter)(kfar, FY, FX, iy, ix)
+
+
+@overload(_kf, inline="always")
+def _kf_typed(kfar, FY, FX, iy, ix):
+    return _kf_octant if isinstance(FY, types.NoneType) else _kf_quarter
 
 
 @njit(cache=True, nogil=True)
@@ -230,7 +307,7 @@ def _far_at(kfar, L, psy, psx, pc, q0, q1, yi, xi, FY, FX):
     """sum over pending q in [q0, q1) of pc[q] * Kfar(r_{q,i}), in pending order."""
     s = 0.0
     for q in range(q0, q1):
-        s += pc[q] * kfar[FY[psy[q] - yi + L] + FX[psx[q] - xi + L]]
+        s += pc[q] * _kf(kfar, FY, FX, psy[q] - yi + L, psx[q] - xi + L)
     return s
 
 
@@ -239,7 +316,7 @@ def _kfar_sum(kfar, L, psy, psx, q0, q1, yj, xj, FY, FX):
     """sum over q in [q0, q1) of Kfar(r_{q,j}): the far kernel of failures since the flush."""
     s = 0.0
     for q in range(q0, q1):
-        s += kfar[FY[psy[q] - yj + L] + FX[psx[q] - xj + L]]
+        s += _kf(kfar, FY, FX, psy[q] - yj + L, psx[q] - xj + L)
     return s
 
 
@@ -288,10 +365,10 @@ def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, 
             y = psy[q]
             x = psx[q]
             c = pc[q]
-            f0 += c * kfar[FY[y + y0] + FX[x + x0]]
-            f1 += c * kfar[FY[y + y1] + FX[x + x1]]
-            f2 += c * kfar[FY[y + y2] + FX[x + x2]]
-            f3 += c * kfar[FY[y + y3] + FX[x + x3]]
+            f0 += c * _kf(kfar, FY, FX, y + y0, x + x0)
+            f1 += c * _kf(kfar, FY, FX, y + y1, x + x1)
+            f2 += c * _kf(kfar, FY, FX, y + y2, x + x2)
+            f3 += c * _kf(kfar, FY, FX, y + y3, x + x3)
         z0 = zs[k]
         z1 = zs[k + 1]
         z2 = zs[k + 2]
@@ -300,10 +377,10 @@ def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, 
             y = psy[q]
             x = psx[q]
             c = pc[q]
-            v0 = kfar[FY[y + y0] + FX[x + x0]]
-            v1 = kfar[FY[y + y1] + FX[x + x1]]
-            v2 = kfar[FY[y + y2] + FX[x + x2]]
-            v3 = kfar[FY[y + y3] + FX[x + x3]]
+            v0 = _kf(kfar, FY, FX, y + y0, x + x0)
+            v1 = _kf(kfar, FY, FX, y + y1, x + x1)
+            v2 = _kf(kfar, FY, FX, y + y2, x + x2)
+            v3 = _kf(kfar, FY, FX, y + y3, x + x3)
             f0 += c * v0
             f1 += c * v1
             f2 += c * v2
@@ -327,9 +404,9 @@ def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, 
         f = far[k]
         z = zs[k]
         for q in range(q0, qz):
-            f += pc[q] * kfar[FY[psy[q] + y] + FX[psx[q] + x]]
+            f += pc[q] * _kf(kfar, FY, FX, psy[q] + y, psx[q] + x)
         for q in range(qz, q1):
-            v = kfar[FY[psy[q] + y] + FX[psx[q] + x]]
+            v = _kf(kfar, FY, FX, psy[q] + y, psx[q] + x)
             f += pc[q] * v
             z += v
         far[k] = f
@@ -898,7 +975,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     cy = np.empty(N, dtype=np.int32)      # the candidates' rows and columns
     cx = np.empty(N, dtype=np.int32)
     cm = np.empty(N, dtype=np.float64)    # the candidates' margins: cm[k] = m[cand[k]]
-    FY, FX = fold_tables(L)
+    kfar, FY, FX = far_layout(kfar, L)    # the table flat, and how _kf reads it
     FYu, FXu, psyu, psxu = _unsigned(FY), _unsigned(FX), _unsigned(psy), _unsigned(psx)
     blk = np.empty(N, dtype=np.int64)
     for y in range(L):
@@ -1212,9 +1289,11 @@ def default_params(L, gamma):
     return R, B, pmax
 
 
-def fast_tables(L, gamma, R, B, k_group=None):
+def fast_tables(L, gamma, R, B, k_group=None, octant_table=None):
     """Everything :func:`run_fast` needs that depends on (L, gamma, R, B) only (and the
-    group side, :func:`group_side` unless given)."""
+    group side, :func:`group_side` unless given). The far kernel's table is its folded
+    quarter, h x h with h = L // 2 + 1, or with ``octant_table`` its octant (flat): unless
+    given, above L = OCTANT_ABOVE_L. The two give the same results, bit for bit."""
     if not 0 <= 2 * R + 1 <= L:
         raise ValueError(f"near radius R = {R} too large for L = {L} (need 2R + 1 <= L)")
     if B < 1:
@@ -1225,8 +1304,10 @@ def fast_tables(L, gamma, R, B, k_group=None):
     far_grid = np.where(r > R, k - kmin, 0.0)
     far_grid[0, 0] = 0.0
     h = L // 2 + 1
-    # Kfar(|dy|, |dx|) with the minimum image folded, flat: kfar[fold(dy) * h + fold(dx)]
-    kfar = np.ascontiguousarray(far_grid[:h, :h]).reshape(h * h)
+    # Kfar(|dy|, |dx|) with the minimum image folded: kfar[fold(dy), fold(dx)], or its octant
+    kfar = np.ascontiguousarray(far_grid[:h, :h])
+    if L > OCTANT_ABOVE_L if octant_table is None else octant_table:
+        kfar = octant(kfar)
     kf_hat = scipy.fft.rfft2(far_grid, workers=1)
     far_scale = float(far_grid.sum())   # the largest far intact sum, every fiber intact
 

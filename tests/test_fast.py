@@ -1,6 +1,7 @@
 """The fast method (sim.fast) against the direct method, the reference and its own bound."""
 import math
 
+import numba
 import numpy as np
 import pytest
 
@@ -14,12 +15,13 @@ GAMMAS = [0.0, 0.5, 1.0, 1.5, 2.2, 3.0, 9.0, 30.0]
 
 
 def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True, endgame=fast.ENDGAME,
-              fft_model=-1, k_group=None, listed=fast.LISTED):
+              fft_model=-1, k_group=None, listed=fast.LISTED, octant_table=None):
     R0, B0, p0 = fast.default_params(L, gamma)
     R = (R0 if R is None else R) if gamma > 0 else 0
     B = B0 if B is None else B
     pmax = p0 if pmax is None else pmax
-    kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B, k_group)
+    kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B, k_group,
+                                                                      octant_table)
     return fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
                          T, pmax, far_scale, check, endgame, fft_model, listed)
 
@@ -88,15 +90,14 @@ def test_the_bound_tables_hold_for_every_pair_of_sites(L, B, k_group, gamma):
     k, Tc, kbt, D1, dmin, nbr, nnbr = T
     G = (L + B - 1) // B
     Gc = (G + k - 1) // k
-    h = L // 2 + 1
+    grid = fast.kfar_grid(kfar, L)
     y = np.arange(L)
-    fold = np.minimum(y, L - y)
     blk = y // B
     for src in [(0, 0), (L // 2, L - 1), (B * k, 1), (L - 1, L // 3)]:
         sy, sx = src
         by, bx = blk[sy], blk[sx]
         gy, gx = by // k, bx // k
-        kf = kfar.reshape(h, h)[fold[(y - sy) % L][:, None], fold[(y - sx) % L][None, :]]
+        kf = grid[((y - sy) % L)[:, None], ((y - sx) % L)[None, :]]
         near_rows, near_cols = set(nbr[gy, :nnbr[gy]]), set(nbr[gx, :nnbr[gx]])
         for ty in range(L):
             for tx in range(L):
@@ -175,21 +176,87 @@ def test_listed_sums_and_transfers_are_the_dense_ones_bit_for_bit(L):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("gamma", [0.5, 2.2, 9.0])
+@pytest.mark.parametrize("L", [5, 16, 17, 34])
+def test_both_layouts_of_the_far_table_hold_the_far_kernel_of_every_offset(L, gamma):
+    """The far table, as its folded quarter and as its octant, read by _kf compiled (signed
+    and unsigned indices) and in Python, and expanded by kfar_grid, is the direct method's
+    kernel less Kmin beyond R and zero within it, value for value, at every offset on the
+    torus (even L and odd). The octant holds half the quarter, plus its diagonal."""
+    R, B = 2, 3
+    h = L // 2 + 1
+    r = kernels.distance_grid(L)
+    dy, dx = np.mgrid[-L:L, -L:L]
+    iy, ix = (dy + L).ravel(), (dx + L).ravel()
+    shapes = {False: (h, h), True: (h * (h + 1) // 2,)}
+    for octant_table, shape in shapes.items():
+        kmin, kfar = fast.fast_tables(L, gamma, R, B, octant_table=octant_table)[:2]
+        assert kfar.shape == shape
+        want = np.where(r > R, kernels.kernel_table(L, gamma)[:, :L] - kmin, 0.0)
+        np.testing.assert_array_equal(fast.kfar_grid(kfar, L), want)
+        want = want[dy.ravel() % L, dx.ravel() % L]
+        np.testing.assert_array_equal(_kf_many(kfar, L, iy, ix), want)
+        np.testing.assert_array_equal(_kf_many(kfar, L, iy.view(np.uint64), ix.view(np.uint64)),
+                                      want)
+        table, FY, FX = fast.far_layout(kfar, L)
+        assert (FY is None) == octant_table
+        assert [fast._kf(table, FY, FX, a, b) for a, b in zip(iy[::7], ix[::7])] == \
+            list(want[::7])
+    assert fast.fast_tables(fast.OCTANT_ABOVE_L, 1.0, 2, 8)[1].ndim == 2     # by size
+    assert fast.fast_tables(fast.OCTANT_ABOVE_L + 2, 1.0, 2, 8)[1].ndim == 1
+    with pytest.raises(ValueError, match="not symmetric"):
+        fast.octant(np.arange(9.0).reshape(3, 3))
+
+
+@numba.njit
+def _kf_many(kfar, L, iy, ix):
+    table, FY, FX = fast.far_layout(kfar, L)
+    FY, FX = fast._unsigned(FY), fast._unsigned(FX)
+    out = np.empty(iy.size)
+    for i in range(iy.size):
+        out[i] = fast._kf(table, FY, FX, iy[i], ix[i])
+    return out
+
+
+@pytest.mark.parametrize("gamma", [1.0, 2.2, 9.0, 30.0])
+@pytest.mark.parametrize("L", [9, 16, 33])
+def test_the_octant_gives_the_quarters_results_bit_for_bit(L, gamma):
+    """A whole run with the far table as its octant (as above L = OCTANT_ABOVE_L) is the run
+    with its folded quarter, bit for bit: every record, every counter and the audit of the
+    assertion mode, with flushes every few failures, by both FFT routes (and the same as the
+    direct method's process)."""
+    th = sim.weibull_thresholds(L, 2.0, seed=L + int(gamma))
+    R, B, _ = fast.default_params(L, gamma)
+    R = min(R, 2)
+    for fft_model in (0, 1):
+        out = [_run_fast(th, L, gamma, R=R, pmax=7, fft_model=fft_model, octant_table=o)
+               for o in (False, True)]
+        for a, b in zip(out[0][:5], out[1][:5]):
+            np.testing.assert_array_equal(a, b)
+        assert out[0][5:] == out[1][5:]
+        _assert_audit_clean(out[1])
+        assert out[1][6][0] > 0                                  # it flushed
+    _assert_same_process(out[1], run_direct(kernel_table(L, gamma), th, L, False, False))
+
+
+@pytest.mark.parametrize("octant_table", [False, True])
 @pytest.mark.parametrize("L", [17, 32])
-def test_the_far_fields_of_candidates_four_at_a_time_are_one_at_a_time_bit_for_bit(L):
+def test_the_far_fields_of_candidates_four_at_a_time_are_one_at_a_time_bit_for_bit(
+        L, octant_table):
     """_add_far (four candidates per pass) against each candidate's sums taken one failure at
     a time in pending order, for every count of candidates (the remainder path) and with the
-    failures since the flush (zfrom) below, inside and above the range added."""
+    failures since the flush (zfrom) below, inside and above the range added; with the far
+    table in either layout (the reference reads the whole grid)."""
     rng = np.random.default_rng(L)
     R, B, _ = fast.default_params(L, 2.2)
-    kfar = fast.fast_tables(L, 2.2, R, B)[1]
-    FY, FX = fast.fold_tables(L)
+    kfar = fast.fast_tables(L, 2.2, R, B, octant_table=octant_table)[1]
+    grid = fast.kfar_grid(kfar, L)
+    table, FY, FX = fast.far_layout(kfar, L)
     P = 40
     psy, psx = rng.integers(0, L, P), rng.integers(0, L, P)
     pc = rng.random(P) * 10.0 ** rng.integers(-3, 4, P)
     pc[5] = 0.0                                 # a load transferred exactly
     unsigned = psy.astype(np.uint64), psx.astype(np.uint64)
-    fold = FY.astype(np.uint64), FX.astype(np.uint64)
     for n in range(10):
         cy = rng.integers(0, L, n).astype(np.int32)
         cx = rng.integers(0, L, n).astype(np.int32)
@@ -197,12 +264,13 @@ def test_the_far_fields_of_candidates_four_at_a_time_are_one_at_a_time_bit_for_b
             far0, zs0 = rng.random(n), rng.random(n)
             far, zs = far0.copy(), zs0.copy()
             k0 = min(2, n)                      # the slots before k0 are left alone
-            fast._add_far(cy, cx, far, zs, k0, n, q0, q1, zfrom, kfar, L, *unsigned, pc, *fold)
+            fast._add_far(cy, cx, far, zs, k0, n, q0, q1, zfrom, table, L, *unsigned, pc,
+                          fast._unsigned(FY), fast._unsigned(FX))
             assert np.array_equal(far[:k0], far0[:k0]) and np.array_equal(zs[:k0], zs0[:k0])
             for k in range(k0, n):
                 f, z = far0[k], zs0[k]
                 for q in range(q0, q1):
-                    v = kfar[FY[psy[q] - cy[k] + L] + FX[psx[q] - cx[k] + L]]
+                    v = grid[(psy[q] - cy[k]) % L, (psx[q] - cx[k]) % L]
                     f += pc[q] * v
                     if q >= zfrom:
                         z += v
