@@ -259,11 +259,18 @@ def octant(quarter):
 
 
 def _quarter_layout(kfar, L):
+    h = L // 2 + 1
+    if kfar.shape[0] != h or kfar.shape[1] != h:
+        raise ValueError("the far kernel's folded quarter must be h x h, h = L // 2 + 1")
     FY, FX = fold_tables(L)
     return kfar.reshape(kfar.size), FY, FX
 
 
 def _octant_layout(kfar, L):
+    h = L // 2 + 1
+    if kfar.size != h * (h + 1) // 2:   # a flat quarter, say: it would read wrong values
+        raise ValueError("the far kernel's octant must hold h (h + 1) / 2 values, "
+                         "h = L // 2 + 1")
     return kfar, None, fold_tables(L)[1]
 
 

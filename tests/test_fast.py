@@ -206,6 +206,16 @@ def test_both_layouts_of_the_far_table_hold_the_far_kernel_of_every_offset(L, ga
     assert fast.fast_tables(fast.OCTANT_ABOVE_L + 2, 1.0, 2, 8)[1].ndim == 1
     with pytest.raises(ValueError, match="not symmetric"):
         fast.octant(np.arange(9.0).reshape(3, 3))
+    flat_quarter = fast.fast_tables(L, gamma, R, B, octant_table=False)[1].reshape(h * h)
+    for wrong in (flat_quarter, np.zeros((h + 1, h))):      # as before 2026-12-17; a wrong L
+        for far_layout in (fast.far_layout, _far_layout_compiled):
+            with pytest.raises(ValueError, match="h = L // 2 \\+ 1"):
+                far_layout(wrong, L)
+
+
+@numba.njit
+def _far_layout_compiled(kfar, L):
+    return fast.far_layout(kfar, L)[0].size
 
 
 @numba.njit
