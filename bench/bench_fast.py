@@ -27,9 +27,10 @@ processes, as this benchmark did before 2026-12-15 (a baseline of ``--against`` 
 3f447b5, which cannot stop, always runs to the end).
 ``--gathers L ...`` times a candidate's far field per pending term with the far kernel's table
 as its folded quarter and as its octant (``--gathers 257 513 1025 2049 4097 --L --repeats 7
---no-memory --no-agreement``, about two minutes). ``--fft-error L ...`` measures the flush's
-error against exact sums at random sites, by the route the fast method takes at each L (the constants behind its guard of the intact sums, and
-the pending far field's error beside that of two real transforms; sim/fast.py). ``--check-L
+--no-memory --no-agreement``). ``--fft-error L ...`` measures the flush's error against exact
+sums at random sites, by the route the fast method takes at each L (the constants behind its
+guard of the intact sums, and the pending far field's error beside that of two real
+transforms; sim/fast.py). ``--check-L
 513 --check-seeds 3 --L`` checks the avalanche sequences against the direct method at L = 513
 for every ``--gamma`` on three seeds (15 to 25 minutes).
 """
@@ -237,7 +238,9 @@ def gathers(args):
     the far kernel's table, the folded quarter and the octant, at each L of --gathers: the
     default pending list (random sites, random loads) summed for 2,000 candidates, one at a
     time (as the drive promotes them) or four from the same 8 x 8 block (as a step does),
-    the two layouts in turn, median of --repeats. Both must give the same bits."""
+    the two layouts in turn, median of --repeats. Both must give the same bits. A timed run
+    calls _add_far from Python n / (candidates a pass) times, alike for both layouts: at small
+    L that overhead pulls the ratio towards 1."""
     print("## gathers: ns per pending term, the far kernel's table as its folded quarter or "
           f"its octant (median of {args.repeats})\n")
     print("| L | pending | quarter MB | octant MB | candidates a pass | quarter ns | "
@@ -250,8 +253,8 @@ def gathers(args):
         psy = rng.integers(0, L, P).astype(np.uint64)
         psx = rng.integers(0, L, P).astype(np.uint64)
         pc = rng.random(P)
-        layouts = [fast.far_layout(fast.fast_tables(L, 2.2, R, B, octant_table=o)[1], L)
-                   for o in (False, True)]
+        quarter = fast.fast_tables(L, 2.2, R, B, octant_table=False)[1]
+        layouts = [fast.far_layout(table, L) for table in (quarter, fast.octant(quarter))]
         for group in (1, 4):
             corner = rng.integers(0, L - 8, (2, n // group)).repeat(group, axis=1)
             cy, cx = (corner + rng.integers(0, 8, (2, n))).astype(np.int32)

@@ -109,10 +109,12 @@ _FFT_LARGE_L = 1025
 Z_REL_TARGET = 1e-12
 # Above this size the far kernel's table is kept as an octant (:func:`octant`), half the
 # memory of the folded quarter that serves up to it: the same values, read in the same order,
-# so the same bits. Its index costs a few more operations a term: at L = 2049 (8.4 MB against
-# 4.2 MB) the octant's gathers were 2.4 to 2.9 times faster on an AMD EPYC with 32 MB of L3,
-# at 4097 (33.6 against 16.8 MB) the same, and at L <= 1025, where the quarter is at most
-# 2.1 MB, 0.75 to 0.97 times (bench_fast.py --gathers; bench/README.md).
+# so the same bits. Its index costs a few more operations a term. Measured on one AMD EPYC
+# VM (32 MB of L3; bench_fast.py --gathers, bench/README.md): at L = 2049 (8.4 MB against
+# 4.2 MB) the octant's gathers were 2.4 to 2.9 times faster (1.4 to 2.8 in a busier run), at
+# 4097 (33.6 against 16.8 MB) level with the quarter's, and at L <= 1025, where the quarter is
+# at most 2.1 MB, 0.73 to 0.97 times as fast. A whole L = 2049 run gained 3 % on the quiet
+# machine and 29 % beside other work (the caches contended). Not measured on other CPUs.
 OCTANT_ABOVE_L = 1025
 # Once at most N / ENDGAME fibers are intact, the rest runs by the direct method over them.
 ENDGAME = 64
@@ -1313,7 +1315,9 @@ def fast_tables(L, gamma, R, B, k_group=None, octant_table=None):
     h = L // 2 + 1
     # Kfar(|dy|, |dx|) with the minimum image folded: kfar[fold(dy), fold(dx)], or its octant
     kfar = np.ascontiguousarray(far_grid[:h, :h])
-    if L > OCTANT_ABOVE_L if octant_table is None else octant_table:
+    if octant_table is None:
+        octant_table = L > OCTANT_ABOVE_L
+    if octant_table:
         kfar = octant(kfar)
     kf_hat = scipy.fft.rfft2(far_grid, workers=1)
     far_scale = float(far_grid.sum())   # the largest far intact sum, every fiber intact

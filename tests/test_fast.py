@@ -182,7 +182,8 @@ def test_both_layouts_of_the_far_table_hold_the_far_kernel_of_every_offset(L, ga
     """The far table, as its folded quarter and as its octant, read by _kf compiled (signed
     and unsigned indices) and in Python, and expanded by kfar_grid, is the direct method's
     kernel less Kmin beyond R and zero within it, value for value, at every offset on the
-    torus (even L and odd). The octant holds half the quarter, plus its diagonal."""
+    torus (even L and odd). The octant holds h (h + 1) / 2 values: half the quarter, and half
+    its diagonal. A table of the wrong size is refused."""
     R, B = 2, 3
     h = L // 2 + 1
     r = kernels.distance_grid(L)
@@ -195,22 +196,27 @@ def test_both_layouts_of_the_far_table_hold_the_far_kernel_of_every_offset(L, ga
         want = np.where(r > R, kernels.kernel_table(L, gamma)[:, :L] - kmin, 0.0)
         np.testing.assert_array_equal(fast.kfar_grid(kfar, L), want)
         want = want[dy.ravel() % L, dx.ravel() % L]
-        np.testing.assert_array_equal(_kf_many(kfar, L, iy, ix), want)
-        np.testing.assert_array_equal(_kf_many(kfar, L, iy.view(np.uint64), ix.view(np.uint64)),
-                                      want)
+        np.testing.assert_array_equal(_kf_many(kfar, L, iy, ix, False), want)
+        np.testing.assert_array_equal(_kf_many(kfar, L, iy.view(np.uint64), ix.view(np.uint64),
+                                               True), want)
         table, FY, FX = fast.far_layout(kfar, L)
         assert (FY is None) == octant_table
         assert [fast._kf(table, FY, FX, a, b) for a, b in zip(iy[::7], ix[::7])] == \
             list(want[::7])
-    assert fast.fast_tables(fast.OCTANT_ABOVE_L, 1.0, 2, 8)[1].ndim == 2     # by size
+    flat_quarter = fast.fast_tables(L, gamma, R, B, octant_table=False)[1].reshape(h * h)
+    for wrong in (flat_quarter, np.zeros((h + 1, h))):      # as before 2026-12-17; a wrong L
+        for layout_of in (fast.far_layout, _far_layout_compiled):
+            with pytest.raises(ValueError, match="h = L // 2 \\+ 1"):
+                layout_of(wrong, L)
+
+
+def test_the_far_table_is_an_octant_above_octant_above_l_only():
+    """The layout by size (fast_tables without octant_table), and the octant of a table that
+    is not symmetric refused."""
+    assert fast.fast_tables(fast.OCTANT_ABOVE_L, 1.0, 2, 8)[1].ndim == 2
     assert fast.fast_tables(fast.OCTANT_ABOVE_L + 2, 1.0, 2, 8)[1].ndim == 1
     with pytest.raises(ValueError, match="not symmetric"):
         fast.octant(np.arange(9.0).reshape(3, 3))
-    flat_quarter = fast.fast_tables(L, gamma, R, B, octant_table=False)[1].reshape(h * h)
-    for wrong in (flat_quarter, np.zeros((h + 1, h))):      # as before 2026-12-17; a wrong L
-        for far_layout in (fast.far_layout, _far_layout_compiled):
-            with pytest.raises(ValueError, match="h = L // 2 \\+ 1"):
-                far_layout(wrong, L)
 
 
 @numba.njit
@@ -218,10 +224,15 @@ def _far_layout_compiled(kfar, L):
     return fast.far_layout(kfar, L)[0].size
 
 
-@numba.njit
-def _kf_many(kfar, L, iy, ix):
+def _kf_many(kfar, L, iy, ix, unsigned):
     table, FY, FX = fast.far_layout(kfar, L)
-    FY, FX = fast._unsigned(FY), fast._unsigned(FX)
+    if unsigned:
+        return _kf_at(table, fast._unsigned(FY), fast._unsigned(FX), iy, ix)
+    return _kf_at(table, FY, FX, iy, ix)
+
+
+@numba.njit
+def _kf_at(table, FY, FX, iy, ix):
     out = np.empty(iy.size)
     for i in range(iy.size):
         out[i] = fast._kf(table, FY, FX, iy[i], ix[i])
