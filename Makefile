@@ -35,8 +35,13 @@ crossover: setup
 	    --out jobs/crossover-figures | tee jobs/crossover-figures/crossover.txt
 	@echo "the crossover study: jobs/crossover-figures/"
 
+# pytest-xdist workers, one per core up to four: the suite waits on MPI launches, signals,
+# time limits and Slurm more than it computes (591 tests on two cores: 19:07 in one process,
+# 9:43 with two workers). The Slurm tests share one worker (one private cluster).
+# TEST_WORKERS=0 runs it all in pytest's own process.
+TEST_WORKERS ?= $(shell python3 -c 'import os; print(min(4, len(os.sched_getaffinity(0))))')
 test: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 # Seeded bugs the tests must catch (scripts/mutants.py): a table, exit 1 if one survives.
 mutants: setup

@@ -65,7 +65,9 @@ def _skip_reason():
     return None
 
 
-pytestmark = pytest.mark.skipif(_skip_reason() is not None, reason=_skip_reason() or "")
+# One private cluster for the module: under pytest-xdist its tests stay on one worker.
+pytestmark = [pytest.mark.skipif(_skip_reason() is not None, reason=_skip_reason() or ""),
+              pytest.mark.xdist_group("slurm")]
 
 
 @pytest.fixture(scope="module")
