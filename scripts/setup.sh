@@ -80,15 +80,16 @@ done
 # --- virtual environments ---------------------------------------------------------------
 # make_venv DIR FLAVOUR LIBRARY: a venv at DIR with mpi4py and h5py built from source against
 # Debian's FLAVOUR (mpich, openmpi) of MPI and of parallel HDF5, whose MPI.Get_library_version
-# starts with LIBRARY, and this project installed editable with its test extras.
+# starts with LIBRARY. install_project DIR then installs this project in it, editable, with its
+# test extras: not side by side with another, as both would write the same build metadata here.
+vpip() { "$vpy" -m pip --disable-pip-version-check -q "$@"; }
+vhas() { "$vpy" -c "$1" >/dev/null 2>&1; }
 make_venv() {
     local dir=$1 flavour=$2 library=$3
     local vpy="$dir/bin/python" mpicc="mpicc.$flavour" h5dir="$hdf5_base/$flavour" cache=()
     # pip caches the wheels it builds by name and version alone: a wheel built against one MPI
     # would be reused for the other. MPICH's builds use the cache, Open MPI's never do.
     [ "$flavour" = mpich ] || cache=(--no-cache-dir)
-    vpip() { "$vpy" -m pip --disable-pip-version-check -q "$@"; }
-    vhas() { "$vpy" -c "$1" >/dev/null 2>&1; }
     if [ ! -x "$vpy" ]; then
         say "creating $dir"
         python3 -m venv "$dir" || die "python3 -m venv failed (on Debian: apt-get install python3-venv)"
@@ -112,18 +113,41 @@ make_venv() {
             --no-build-isolation --force-reinstall --no-deps h5py \
             || die "building h5py against $h5dir failed"
     fi
-    # The project itself, editable, with the test extras. Re-run when pyproject.toml changes.
-    local stamp="$dir/.fbmsweep-installed"
+    vhas "import h5py, sys; sys.exit(not h5py.get_config().mpi)" \
+        || die "h5py in $dir is not built with MPI (h5py.get_config().mpi is False)"
+}
+install_project() {
+    local dir=$1
+    local vpy="$dir/bin/python" stamp="$dir/.fbmsweep-installed"
+    # Re-run when pyproject.toml changes.
     if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || ! vhas "import sim"; then
         say "installing fbmsweep (editable) with test extras in $dir"
         vpip install --no-build-isolation -e ".[test]" || die "pip install -e .[test] failed in $dir"
         touch "$stamp"
     fi
-    vhas "import h5py, sys; sys.exit(not h5py.get_config().mpi)" \
-        || die "h5py in $dir is not built with MPI (h5py.get_config().mpi is False)"
 }
-make_venv "$venv" mpich MPICH
-[ ${#flavours[@]} -lt 2 ] || make_venv "$here/.venv-openmpi" openmpi "Open MPI"
+if [ ${#flavours[@]} -lt 2 ]; then
+    make_venv "$venv" mpich MPICH
+else
+    # The two build side by side: each build runs one compiler at a time. On a fresh machine
+    # of two cores (no pip cache, the system packages there) both took 396 s against 735 s
+    # one after the other. Open MPI's lines go to a log, shown once it is done (its last
+    # lines, and where it is, if it failed).
+    log="$here/.venv-openmpi-setup.log"
+    make_venv "$here/.venv-openmpi" openmpi "Open MPI" >"$log" 2>&1 &
+    other=$!
+    trap 'kill "$other" 2>/dev/null || true' EXIT
+    make_venv "$venv" mpich MPICH
+    if ! wait "$other"; then
+        tail -n 30 "$log" >&2
+        die "building .venv-openmpi/ failed (its whole log: $log)"
+    fi
+    trap - EXIT
+    cat "$log"
+    rm -f "$log"
+fi
+install_project "$venv"
+[ ${#flavours[@]} -lt 2 ] || install_project "$here/.venv-openmpi"
 
 # --- checks -----------------------------------------------------------------------------
 # check_world PYTHON MPIEXEC [FLAG ...]: a 3-rank job of PYTHON under MPIEXEC sees 3 ranks.
