@@ -16,6 +16,7 @@ import argparse
 import os
 import py_compile
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -261,6 +262,11 @@ def run_mutant(m, python, timeout, apply=True):
             return "caught", time.time() - t0, tail
         if p.returncode == 0:
             return "SURVIVED", time.time() - t0, tail
+        if p.returncode < 0:
+            # A crash of the tests' process (a segfault in compiled code) is the mutant seen;
+            # pytest's own codes 2 to 5 (interrupted, internal error, usage, no tests) are not.
+            return ("caught", time.time() - t0,
+                    f"pytest crashed ({signal.Signals(-p.returncode).name})")
         return "broken", time.time() - t0, f"pytest exited {p.returncode}: {tail}"
 
 
