@@ -484,7 +484,9 @@ def _manage(spec, comm, f, datasets, store, plan, layout, lock, stop, deadline, 
                  "the job ends without its closing steps)")
     try:
         if manifest is not None:
-            manifest.append("run", phase="end", exit_code=code, reason=stopped)
+            # Why the run stopped early: none where nothing was left (a time limit that came
+            # while the last tasks ran, which then finished, ends a complete campaign).
+            manifest.append("run", phase="end", exit_code=code, reason=stopped if left else None)
             manifest.close()
     except OSError:
         pass                               # the next run sees a run without an end

@@ -278,10 +278,26 @@ def test_the_time_limit_gives_tasks_in_flight_the_grace_then_ends_the_run(tmp_pa
     assert "run ended incomplete (time limit reached)" in p.stderr
     assert took < 40, took                      # not the 60 s of a task
     ends = [e for e in read_events(out + ".manifest") if e.get("phase") == "end"]
-    assert [e["exit_code"] for e in ends] == [3]          # the run's end is recorded
+    assert [(e["exit_code"], e["reason"]) for e in ends] == [(3, "time limit reached")]
     run_campaign_cli("verify", out, check=0)
     p = run_campaign_cli("run", spec, "--store", store, ranks=ranks, check=0)
     assert "4 of 4 tasks to do" in p.stderr
+
+
+def test_a_time_limit_the_last_tasks_outlast_within_the_grace_ends_a_complete_run(tmp_path):
+    """The time limit comes while the last tasks run; they finish within the grace: the
+    campaign is complete (exit 0), and its run's end names no reason to have stopped."""
+    spec = write_spec(str(tmp_path), gamma="[2.2]", L="[9]", realizations=2, maps=0)
+    out = str(tmp_path / "t.h5")
+    env = dict(os.environ, FBMSWEEP_INJECT="sleep4:*")
+    p = subprocess.run(campaign_cmd("run", spec, "--time-limit", "2s", "--grace", "30s",
+                                    ranks=3), env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "stopping: time limit reached; handing out no more tasks" in p.stderr
+    assert "campaign complete: 2 tasks" in p.stderr
+    ends = [e for e in read_events(out + ".manifest") if e.get("phase") == "end"]
+    assert [(e["exit_code"], e["reason"]) for e in ends] == [(0, None)]
 
 
 @pytest.mark.parametrize("store", STORES)
