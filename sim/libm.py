@@ -13,7 +13,8 @@ C library. glibc's ``log1p`` is one routine on every x86-64
 CPU; its ``pow`` has a path for CPUs with FMA (every x86-64 CPU since 2013) and one without,
 which may round a few values in a million differently. Where numba itself would vectorise
 these loops with SVML (Intel's ``icc_rt`` installed: ``numba.config.USING_SVML``), they run
-value by value through Python's ``math`` instead, the same C library, only slower.
+value by value instead (Python's ``math.log1p`` and the compiled scalar power, the same C
+library), only slower.
 """
 import math
 
@@ -46,20 +47,10 @@ def _pow(x, e, out):
         out[i] = _scalar_power(x[i], e)
 
 
-def _py_scalar_power(x, e):
-    """_scalar_power in Python (numba's SVML would not reach it)."""
-    if e == 0.5:
-        return math.sqrt(x)
-    if e == 2.0:
-        return x * x
-    if e == -1.0:
-        return 1.0 / x if x != 0.0 else math.inf
-    return math.pow(x, e) if x != 0.0 or e >= 0.0 else math.inf
-
-
 def _elementwise(x, compiled, python):
-    """``compiled(flat x, out)``, or where numba uses SVML, ``python`` value by value; the
-    shape of x kept (a 0-d x gives a float)."""
+    """``compiled(flat x, out)``, or where numba uses SVML, ``python`` value by value (the
+    compiled _scalar_power called once a value: no loop to vectorise, so the C library's
+    ``pow``); the shape of x kept (a 0-d x gives a float)."""
     x = np.asarray(x, dtype=np.float64)
     out = np.empty(x.shape)
     if numba.config.USING_SVML:
@@ -73,10 +64,10 @@ def weibull_from_uniform(u, sigma0, rho):
     """``sigma0 * (-log1p(-u)) ** (1 / rho)``, float64 like u, by the C library."""
     sigma0, e = float(sigma0), 1.0 / float(rho)
     return _elementwise(u, lambda x, out: _weibull(x, sigma0, e, out),
-                        lambda v: sigma0 * _py_scalar_power(-math.log1p(-v), e))
+                        lambda v: sigma0 * _scalar_power(-math.log1p(-v), e))
 
 
 def power(x, e):
     """``np.power(x, e)`` for float64 x and a scalar e, by the C library's ``pow``."""
     e = float(e)
-    return _elementwise(x, lambda v, out: _pow(v, e, out), lambda v: _py_scalar_power(v, e))
+    return _elementwise(x, lambda v, out: _pow(v, e, out), lambda v: _scalar_power(v, e))

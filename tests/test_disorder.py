@@ -384,7 +384,8 @@ def test_the_value_by_value_path_where_numba_uses_svml_gives_the_same_bits(monke
     for a, b in zip(compiled, by_value):
         assert a.shape == b.shape
         np.testing.assert_array_equal(a, b)
-    assert libm.power(4.0, 0.5) == 2.0 and isinstance(libm.power(4.0, 0.5), float)
-    monkeypatch.setattr(numba.config, "USING_SVML", False)
-    assert libm.power(4.0, 0.5) == 2.0 and isinstance(libm.power(4.0, 0.5), float)
-    assert libm.power(np.zeros(2), -1.0).tolist() == [math.inf, math.inf]
+    for svml in (True, False):
+        monkeypatch.setattr(numba.config, "USING_SVML", svml)
+        assert libm.power(4.0, 0.5) == 2.0 and isinstance(libm.power(4.0, 0.5), float)
+        for g in (1.0, 2.2):                  # the kernel at distance 0
+            assert libm.power(np.zeros(2), -g).tolist() == [math.inf, math.inf]
