@@ -197,6 +197,9 @@ MUTANTS = [
            "        if self.deadline is not None and now >= self.deadline:",
            "        if False:",
            ("tests/test_campaign.py", "-k", "grace_then_ends and 3-funnel")),
+    Mutant("a complete run's end names the time limit as its reason to stop", "campaign/run.py",
+           "reason=stopped if left else None)", "reason=stopped)",
+           ("tests/test_campaign.py", "-k", "outlast")),
     # -- analysis --
     Mutant("m1/m0 in place of m2/m1", "analysis/stats.py",
            'row["m2_over_m1"], row["m2_over_m1_err"] = bootstrap_ratio(m2, m1, n_boot, seed)',

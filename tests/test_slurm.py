@@ -95,6 +95,16 @@ def _sbatch(cluster, folder, spec, *options, script=SBATCH, env=None):
 @pytest.fixture(scope="module")
 def jobs(cluster, tmp_path_factory):
     """Submit all seven cases at once; one-process references of the long campaigns."""
+    # The references first: they also compile the kernels every job runs into numba's cache
+    # (shared by both environments), which the jobs would otherwise do in each of their ranks
+    # inside 1-minute allocations. Under pytest-xdist this module may run before any other
+    # test has filled the cache: on a fresh clone, jobs that compiled there finished nothing in
+    # their first allocation, and were not requeued.
+    references = {}
+    for name in LONG:        # one process, no sleeping: what the Slurm runs must equal
+        folder = str(tmp_path_factory.mktemp(f"reference-{name}"))
+        run_campaign_cli("run", write_spec(folder, name="long", **LONG[name]), check=0)
+        references[name] = os.path.join(folder, "long.h5")
     out = {}
     case = {}
     for name in ("small", "signal", "nosignal", "toolong", "singleton", "openmpi",
@@ -146,11 +156,6 @@ def jobs(cluster, tmp_path_factory):
     out["singleton"] = (_sbatch(cluster, case["singleton"], spec, "--ntasks=3", "--time=10",
                                 env={"FBMSWEEP_LAUNCH": "srun --mpi=none"}), spec)
 
-    references = {}
-    for name in LONG:        # one process, no sleeping: what the Slurm runs must equal
-        folder = str(tmp_path_factory.mktemp(f"reference-{name}"))
-        run_campaign_cli("run", write_spec(folder, name="long", **LONG[name]), check=0)
-        references[name] = os.path.join(folder, "long.h5")
     return out, references
 
 
