@@ -35,13 +35,16 @@ crossover: setup
 	    --out jobs/crossover-figures | tee jobs/crossover-figures/crossover.txt
 	@echo "the crossover study: jobs/crossover-figures/"
 
-# pytest-xdist workers, one per core up to four: the suite waits on MPI launches, signals,
-# time limits and Slurm more than it computes (591 tests on two cores: 19:07 in one process,
-# 9:43 with two workers). The Slurm tests share one worker (one private cluster).
-# TEST_WORKERS=0 runs it all in pytest's own process.
+# The tests in pytest-xdist workers, one per core up to four: the suite waits on MPI
+# launches, signals and time limits more than it computes. Then those marked "alone" (the
+# Slurm tests, whose 1-minute jobs are timed) in one process, with nothing else running. Both
+# run whatever the first gives; TEST_WORKERS=0 runs the first in pytest's own process too.
 TEST_WORKERS ?= $(shell python3 -c 'import os; print(min(4, len(os.sched_getaffinity(0))))')
 test: setup
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup
+	status=0; \
+	$(PY) -m pytest -n $(TEST_WORKERS) -m "not alone" || status=1; \
+	$(PY) -m pytest -m alone || status=1; \
+	exit $$status
 
 # Seeded bugs the tests must catch (scripts/mutants.py): a table, exit 1 if one survives.
 mutants: setup

@@ -65,9 +65,11 @@ def _skip_reason():
     return None
 
 
-# One private cluster for the module: under pytest-xdist its tests stay on one worker.
+# `make test` runs this module alone, after the others (the marker "alone"): its 1-minute
+# allocations leave about 10 s from a job's start to Slurm's warning, which a rank must
+# outlive its start-up by, and beside another pytest worker's load some did not.
 pytestmark = [pytest.mark.skipif(_skip_reason() is not None, reason=_skip_reason() or ""),
-              pytest.mark.xdist_group("slurm")]
+              pytest.mark.alone]
 
 
 @pytest.fixture(scope="module")
