@@ -197,7 +197,7 @@ MUTANTS = [
            "        if self.deadline is not None and now >= self.deadline:",
            "        if False:",
            ("tests/test_campaign.py", "-k", "grace_then_ends and 3-funnel")),
-    Mutant("a complete run's end names the time limit as its reason to stop", "campaign/run.py",
+    Mutant("a complete run's end names a reason to stop", "campaign/run.py",
            "reason=stopped if left else None)", "reason=stopped)",
            ("tests/test_campaign.py", "-k", "outlast")),
     # -- analysis --
