@@ -99,9 +99,7 @@ def jobs(cluster, tmp_path_factory):
     """Submit all seven cases at once; one-process references of the long campaigns."""
     # The references first: they also compile the kernels every job runs into numba's cache
     # (shared by both environments), which the jobs would otherwise do in each of their ranks
-    # inside 1-minute allocations. Under pytest-xdist this module may run before any other
-    # test has filled the cache: on a fresh clone, jobs that compiled there finished nothing in
-    # their first allocation, and were not requeued.
+    # inside 1-minute allocations, were this module to run first.
     references = {}
     for name in LONG:        # one process, no sleeping: what the Slurm runs must equal
         folder = str(tmp_path_factory.mktemp(f"reference-{name}"))
