@@ -205,23 +205,24 @@ class Manager:
         Suspects go first, isolated; then the longest tasks that fit the time left, followed
         by as many shorter ones as fill the bundle's share of the work.
         """
+        left = None if self.deadline is None else self.deadline - time.time()
         if self.stop.reason:
             self.stopped_by = self.stopped_by or f"signal {self.stop.reason}"
+            # A stop before the first hand-out (Slurm's warning may come while the ranks
+            # start up) does not hide that no pending task would have fitted anyway.
+            if left is not None and not self.n_started and self.pending():
+                shortest = min(self._expect(k) for k in self._heads())
+                if shortest > left:
+                    self._no_fit(shortest, left)
             return None
         if self.storage_error:
             self.stopped_by = self.stopped_by or "the campaign's files cannot be written"
             return None
         if not self.pending():
             return None
-        left = None if self.deadline is None else self.deadline - time.time()
 
         def fits(cost):
             return left is None or cost <= left
-
-        def expect(k):
-            """Expected seconds of todo position k, by the cost model and this run's speed."""
-            L = int(self.todo.rows["L"][k])
-            return self._cost(k) * self._speed_factor(L)
 
         target = self.bundle_seconds if bundle_seconds is None else bundle_seconds
         # Guided: never more than a share of what is left, so the last bundles spread over
@@ -230,13 +231,13 @@ class Manager:
         positions, cost = [], 0.0
         isolate = bool(self.suspects)
         if isolate:
-            ready = [k for k in self.suspects if fits(expect(k))]
+            ready = [k for k in self.suspects if fits(self._expect(k))]
             if not ready:
-                self._no_fit(min(expect(k) for k in self.suspects), left)
+                self._no_fit(min(self._expect(k) for k in self.suspects), left)
                 return None
             positions = [ready[0]]
             self.suspects.remove(ready[0])
-            cost = expect(ready[0])
+            cost = self._expect(ready[0])
         else:
             lanes = [lane for lane in self.lanes if len(lane)]
             each = {lane.L: lane.cost * self._speed_factor(lane.L) for lane in lanes}
@@ -264,12 +265,20 @@ class Manager:
             bundle["limit"] = len(positions) * (timeout + 10.0)
         return bundle
 
+    def _expect(self, k):
+        """Expected seconds of todo position k, by the cost model and this run's speed."""
+        return self._cost(k) * self._speed_factor(int(self.todo.rows["L"][k]))
+
+    def _heads(self):
+        """The todo positions that could go next: every suspect, and each lane's next."""
+        return list(self.suspects) + [lane.positions[lane.next] for lane in self.lanes
+                                      if len(lane)]
+
     def _no_fit(self, shortest, left):
         self.stopped_by = self.stopped_by or "time limit (no pending task would finish in time)"
         if not self.n_started and not self.too_long:
             # Nothing fits even at the start: running again with the same time cannot help.
-            k = min(list(self.suspects) + [lane.positions[lane.next] for lane in self.lanes
-                                           if len(lane)], key=self._cost)
+            k = min(self._heads(), key=self._cost)
             _, row = self.todo.item(k)
             self.too_long = (f"no pending task fits in the time limit ({max(0.0, left):.0f} s "
                              f"left): the shortest, {row['id'].decode()}, is estimated at "

@@ -289,10 +289,11 @@ def test_a_time_limit_the_last_tasks_outlast_within_the_grace_ends_a_complete_ru
     campaign is complete (exit 0), and its run's end names no reason to have stopped."""
     spec = write_spec(str(tmp_path), gamma="[2.2]", L="[9]", realizations=2, maps=0)
     out = str(tmp_path / "t.h5")
-    env = dict(os.environ, FBMSWEEP_INJECT="sleep4:*")
-    p = subprocess.run(campaign_cmd("run", spec, "--time-limit", "2s", "--grace", "30s",
+    # The limit leaves start-up (file, plan) 10 s to hand both tasks out in; they outlast it.
+    env = dict(os.environ, FBMSWEEP_INJECT="sleep15:*")
+    p = subprocess.run(campaign_cmd("run", spec, "--time-limit", "10s", "--grace", "60s",
                                     ranks=3), env=env, capture_output=True, text=True,
-                       timeout=120)
+                       timeout=180)
     assert p.returncode == 0, p.stderr
     assert "stopping: time limit reached; handing out no more tasks" in p.stderr
     assert "campaign complete: 2 tasks" in p.stderr

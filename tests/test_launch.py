@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from campaign.cluster import library_name, requested_world, world_mismatch
-from conftest import campaign_cmd, run_campaign_cli, write_spec
+from conftest import campaign_cmd, mpiexec_command, run_campaign_cli, write_spec
 
 
 @pytest.mark.parametrize("environ, asked", [
@@ -97,6 +97,34 @@ def test_nothing_fits_the_time_limit_is_exit_5(tmp_path):
     # (20 s less the start-up: 19 on a busy machine)
     assert re.search(r"no pending task fits in the time limit \((19|20) s left\): the "
                      r"shortest, L513-g2\.2-r0, is estimated at 51 s", p.stderr), p.stderr
+
+
+@pytest.mark.parametrize("ranks", [None, 2])
+def test_a_stop_signal_before_the_first_task_still_says_nothing_fits(tmp_path, ranks):
+    """Slurm's warning can reach every rank before the first hand-out (a 1-minute allocation
+    is warned 10-28 s after its start). The run stops at once, and must still say, with exit
+    5, that the task would not have fitted: exit 3 would read as "no progress"."""
+    spec = write_spec(str(tmp_path), gamma="[2.2]", L="[513]", realizations=1, maps=0,
+                      extra="method: direct\n")
+    code = ("import os, signal, sys\n"
+            "from campaign.signals import catch_early\n"
+            "catch_early()\n"
+            "os.kill(os.getpid(), signal.SIGUSR1)     # every rank, as Slurm does\n"
+            "from campaign.__main__ import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    cmd = [sys.executable, "-c", code, "run", spec, "--time-limit", "20s"]
+    if ranks:
+        cmd = [*mpiexec_command(), "-n", str(ranks), *cmd]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 5, (p.returncode, p.stderr)
+    assert "stopping: signal SIGUSR1" in p.stderr, p.stderr
+    assert re.search(r"no pending task fits in the time limit \(\d+ s left\): the shortest, "
+                     r"L513-g2\.2-r0, is estimated at 51 s", p.stderr), p.stderr
+    assert run_campaign_cli("status", spec, "--counts", check=3).stdout == "0 0 1 1\n"
+    # A task that fits is not called too long: the same signal ends the run incomplete.
+    p = subprocess.run([*cmd[:-2], "--time-limit", "10m"], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 3 and "no pending task fits" not in p.stderr, p.stderr
 
 
 def test_a_stop_signal_while_starting_is_noted_and_stops_the_run_at_once():
