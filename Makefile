@@ -55,6 +55,7 @@ bench: setup
 	$(PY) bench/bench_fast.py
 	$(PY) bench/bench_campaign.py
 	$(PY) bench/bench_throughput.py
+	$(PY) bench/bench_cost.py
 
 clean:
 	find . -name __pycache__ -prune -exec rm -rf {} +

@@ -35,8 +35,7 @@ def plan_text(spec) -> str:
     """The dry run: tasks total / done / pending, core-hours, file size, bundles."""
     plan = make_plan(spec)
     pending = len(plan.todo)
-    Ls, counts = np.unique(plan.todo.rows["L"], return_counts=True)
-    cost = expected_cost(plan.todo.rows["L"], spec.method)
+    cost = expected_cost(plan.todo.rows, spec.method)
     if spec.realizations_by_L:
         per_L = ", ".join(f"{R} at L = {L}" for L, R in zip(spec.Ls, spec.realizations_by_L))
         grid = f"{len(spec.gammas)} gamma x realizations ({per_L})"
@@ -54,10 +53,18 @@ def plan_text(spec) -> str:
         f"  tasks per bundle (short tasks go out together, about {BUNDLE_SECONDS:g} s of work "
         "each; fewer near the end):",
     ]
-    for L, n in sorted(zip(Ls.tolist(), counts.tolist()), reverse=True):
-        c = expected_seconds(L, spec.method)
-        lines.append(f"    L = {L:4d}: {n:6d} tasks x {c:8.3f} s = {n * c / 3600:.3g} "
-                     f"core-hours, up to {bundle_size(c)} a bundle")
+    L, zero = plan.todo.rows["L"], plan.todo.rows["gamma"] == 0.0
+    for size in np.unique(L)[::-1].tolist():
+        at = L == size
+        each, each0 = expected_seconds(size, spec.method), expected_seconds(size, spec.method, 0.0)
+        # A line a size; two where gamma = 0 costs less (the fast method's own path).
+        groups = ([(at & ~zero, each, ""), (at & zero, each0, " (gamma = 0)")]
+                  if each0 != each else [(at, each, "")])
+        for mask, c, note in groups:
+            n = int(np.count_nonzero(mask))
+            if n:
+                lines.append(f"    L = {size:4d}: {n:6d} tasks x {c:8.3f} s = {n * c / 3600:.3g} "
+                             f"core-hours, up to {bundle_size(c)} a bundle{note}")
     lines.append(f"  file size when complete: about {bytes_text(file_size_estimate(spec))}")
     cost, size = new_cost(spec, plan)
     if cost > ASK_CORE_HOURS * 3600 or size > ASK_BYTES:

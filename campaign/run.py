@@ -157,7 +157,7 @@ def make_plan(spec, retry_failed=False) -> Plan:
 
 def new_cost(spec, plan):
     """(core-seconds, bytes) that the tasks new to the file add."""
-    cost = expected_cost(plan.new_rows["L"], spec.method)
+    cost = expected_cost(plan.new_rows, spec.method)
     return cost, rows_bytes(Layout(spec.maps, spec.stress), plan.new_rows, TASK_DTYPE.itemsize)
 
 

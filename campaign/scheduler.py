@@ -101,11 +101,17 @@ def _message(bundle):
     return {key: bundle[key] for key in ("tasks", "isolate", "timeout")}
 
 
-class _Lane:
-    """The pending tasks of one size L (positions into the todo), in order, and their cost."""
+def _kind(L, gamma):
+    """What a task's cost depends on: its size, and whether gamma = 0 (the fast method's
+    uniform path, far cheaper; campaign.tasks.expected_seconds)."""
+    return int(L), bool(gamma == 0.0)
 
-    def __init__(self, L, cost, positions):
-        self.L, self.cost = L, cost
+
+class _Lane:
+    """The pending tasks of one kind (positions into the todo), in order, and their cost."""
+
+    def __init__(self, kind, cost, positions):
+        self.kind, self.cost = kind, cost
         self.positions = positions
         self.next = 0
 
@@ -146,12 +152,17 @@ class Manager:
                  task_timeout=600.0, timeout_factor=20.0):
         self.method = method
         self.todo = todo
-        L = todo.rows["L"]
+        L, zero = todo.rows["L"], todo.rows["gamma"] == 0.0
         suspect = np.isin(todo.index, np.fromiter(suspects, dtype=np.int64))
         self.suspects = deque(int(k) for k in np.flatnonzero(suspect))
-        self.lanes = [_Lane(int(size), expected_seconds(int(size), method),
-                            np.flatnonzero((L == size) & ~suspect))
-                      for size in np.unique(L)[::-1]]
+        lanes = []
+        for size in np.unique(L)[::-1]:
+            for uniform in (False, True):
+                positions = np.flatnonzero((L == size) & (zero == uniform) & ~suspect)
+                if len(positions):
+                    cost = expected_seconds(int(size), method, 0.0 if uniform else None)
+                    lanes.append(_Lane((int(size), uniform), cost, positions))
+        self.lanes = sorted(lanes, key=lambda lane: -lane.cost)     # the longest first
         self.record = record
         self.started = started
         self.progress = progress
@@ -168,8 +179,8 @@ class Manager:
         self.storage_error = None
         self.hung = []            # task ids of bundles given up as hung
         self._announced = False
-        self._speed = {}          # L: observed seconds per estimated second, of this run
-        self._remaining = expected_cost(L, method)
+        self._speed = {}          # kind: observed seconds per estimated second, of this run
+        self._remaining = expected_cost(todo.rows, method)
         self._queued = self._remaining      # estimated seconds of the tasks not handed out
         self._spent = 0.0
         self._confirmed = set()   # row indices recorded by this run
@@ -178,15 +189,17 @@ class Manager:
     # -- choices ---------------------------------------------------------------------------
     def _cost(self, k):
         """Estimated seconds of todo position k."""
-        return expected_seconds(int(self.todo.rows["L"][k]), self.method)
+        row = self.todo.rows[k]
+        return expected_seconds(int(row["L"]), self.method, float(row["gamma"]))
 
-    def _speed_factor(self, L=None):
-        """Observed over estimated seconds for tasks of size L: the median of this run's
-        tasks of that size. A size not seen yet gets 1 (the cost model), or more where the
-        sizes seen ran slower than it: tiny tasks that ran faster than the model's floor say
-        nothing of a large one, and under a time limit a task started on a guess too low would
-        not finish. L = None: the median over every size seen (1 before any)."""
-        seen = self._speed.get(L) if L is not None else None
+    def _speed_factor(self, kind=None):
+        """Observed over estimated seconds for tasks of a kind (_kind: size, gamma = 0 or
+        not): the median of this run's tasks of that kind. A kind not seen yet gets 1 (the
+        cost model), or more where the kinds seen ran slower than it: tiny tasks that ran
+        faster than the model's floor say nothing of a large one, and under a time limit a
+        task started on a guess too low would not finish. None: the median over every kind
+        seen (1 before any)."""
+        seen = self._speed.get(kind) if kind is not None else None
         if seen:
             s = sorted(seen)
             return s[len(s) // 2]
@@ -194,7 +207,7 @@ class Manager:
         if not every:
             return 1.0
         median = every[len(every) // 2]
-        return median if L is None else max(1.0, median)
+        return median if kind is None else max(1.0, median)
 
     def pending(self):
         return len(self.suspects) + sum(len(lane) for lane in self.lanes)
@@ -240,14 +253,14 @@ class Manager:
             cost = self._expect(ready[0])
         else:
             lanes = [lane for lane in self.lanes if len(lane)]
-            each = {lane.L: lane.cost * self._speed_factor(lane.L) for lane in lanes}
-            first = next((n for n, lane in enumerate(lanes) if fits(each[lane.L])), None)
+            each = {lane.kind: lane.cost * self._speed_factor(lane.kind) for lane in lanes}
+            first = next((n for n, lane in enumerate(lanes) if fits(each[lane.kind])), None)
             if first is None:
                 self._no_fit(min(each.values()), left)
                 return None
             for lane in lanes[first:]:
                 while len(lane) and len(positions) < MAX_BUNDLE:
-                    more = each[lane.L]
+                    more = each[lane.kind]
                     if positions and (cost + more > target or not fits(cost + more)):
                         break
                     positions.append(lane.take())
@@ -267,7 +280,8 @@ class Manager:
 
     def _expect(self, k):
         """Expected seconds of todo position k, by the cost model and this run's speed."""
-        return self._cost(k) * self._speed_factor(int(self.todo.rows["L"][k]))
+        row = self.todo.rows[k]
+        return self._cost(k) * self._speed_factor(_kind(row["L"], row["gamma"]))
 
     def _heads(self):
         """The todo positions that could go next: every suspect, and each lane's next."""
@@ -298,11 +312,12 @@ class Manager:
             return
         for kind, index, row, _ in fresh:
             self._confirmed.add(index)
-            est = expected_seconds(int(row["L"]), self.method)
+            est = expected_seconds(int(row["L"]), self.method, float(row["gamma"]))
             self._remaining -= est
             self._spent += est
             if kind == "done" and row["wall_time"] > 0:
-                self._speed.setdefault(int(row["L"]), []).append(float(row["wall_time"]) / est)
+                self._speed.setdefault(_kind(row["L"], row["gamma"]), []).append(
+                    float(row["wall_time"]) / est)
             self.progress.update(finished=kind == "done", failed=kind == "failed",
                                  remaining_cost=self._remaining, spent_cost=self._spent)
 

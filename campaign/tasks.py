@@ -19,6 +19,12 @@ COST_C2 = 7.4e-10
 # above 513): the single power it had (0.02 s + 4e-8 s x N^1.5) was up to 2.8 times high.
 FAST_SECONDS = ((65, 0.011), (129, 0.055), (257, 0.36), (513, 1.9), (1025, 18.1), (2049, 192.0),
                 (4097, 1945.0))
+# gamma = 0 by the fast method: a uniform kernel, run by its own O(N log N) path (sim.fast.
+# _run_uniform), under 6 % of the time above from L = 513 up (1.3 % at 2049). The slowest of 5
+# seeds, rounded up, by bench/bench_cost.py on the AMD EPYC (bench/README.md, "The cost
+# model"), which is 1.2 to 1.4 times slower than the Xeon of FAST_SECONDS at gamma > 0.
+UNIFORM_SECONDS = ((65, 0.0025), (129, 0.007), (257, 0.025), (513, 0.11), (1025, 0.65),
+                   (2049, 2.5), (4097, 11.5))
 
 
 @dataclass(frozen=True, order=True)
@@ -115,17 +121,24 @@ def task_seeds(master_seed, L, realization):
     return state[0].astype(np.uint64) | (state[1].astype(np.uint64) << np.uint64(32))
 
 
-def expected_cost(Ls, method="auto") -> float:
-    """Summed :func:`expected_seconds` of an array of sizes (one cost per distinct L)."""
-    values, counts = np.unique(np.asarray(Ls), return_counts=True)
-    return float(sum(c * expected_seconds(int(v), method) for v, c in zip(values, counts)))
+def expected_cost(rows, method="auto") -> float:
+    """Summed :func:`expected_seconds` of task rows (fields "L" and "gamma"): one cost for
+    each distinct L, and another for gamma = 0 there."""
+    Ls, zero = np.asarray(rows["L"]), np.asarray(rows["gamma"]) == 0.0
+    total = 0.0
+    for uniform in (False, True):
+        values, counts = np.unique(Ls[zero == uniform], return_counts=True)
+        gamma = 0.0 if uniform else None
+        total += sum(c * expected_seconds(int(v), method, gamma) for v, c in zip(values, counts))
+    return float(total)
 
 
-def expected_seconds(L, method="auto") -> float:
+def expected_seconds(L, method="auto", gamma=None) -> float:
     """Estimated wall time of one task at size L on one core of the reference machine, by the
-    algorithm ``method`` resolves to at that size (``sim.resolve_method``)."""
-    if sim.resolve_method(int(L), 1.0, method) == "fast":
-        return COST_C0 + fast_seconds(L)
+    algorithm ``method`` resolves to at that size (``sim.resolve_method``). Only gamma = 0
+    changes it (the fast method's uniform path); None stands for any other gamma."""
+    if sim.resolve_method(int(L), 1.0 if gamma is None else gamma, method) == "fast":
+        return COST_C0 + (uniform_seconds(L) if gamma == 0.0 else fast_seconds(L))
     N = float(L) * float(L)
     return COST_C0 + COST_C2 * N * N
 
@@ -133,9 +146,18 @@ def expected_seconds(L, method="auto") -> float:
 def fast_seconds(L) -> float:
     """The fast method's measured seconds at size L (FAST_SECONDS), a power of N between the
     two sizes around L, or beyond the ends that of the two nearest."""
-    sizes = [size for size, _ in FAST_SECONDS]
+    return _through(FAST_SECONDS, L)
+
+
+def uniform_seconds(L) -> float:
+    """The same for gamma = 0 (UNIFORM_SECONDS)."""
+    return _through(UNIFORM_SECONDS, L)
+
+
+def _through(measured, L):
+    sizes = [size for size, _ in measured]
     k = min(max(int(np.searchsorted(sizes, L)), 1), len(sizes) - 1)
-    (L0, t0), (L1, t1) = FAST_SECONDS[k - 1], FAST_SECONDS[k]
+    (L0, t0), (L1, t1) = measured[k - 1], measured[k]
     power = math.log(t1 / t0) / math.log(L1 / L0)      # of L, twice that of N
     return t0 * (L / L0) ** power
 
@@ -144,7 +166,8 @@ def cost_model_text(method="auto") -> str:
     """The cost model in words, for reports."""
     direct = f"{COST_C0:g} s + {COST_C2:.2g} s x N^2"
     fast = (f"{COST_C0:g} s + the time measured at L = {FAST_SECONDS[0][0]} to "
-            f"{FAST_SECONDS[-1][0]}, e.g. {fast_seconds(1025):.3g} s at L = 1025")
+            f"{FAST_SECONDS[-1][0]}, e.g. {fast_seconds(1025):.3g} s at L = 1025 "
+            f"({uniform_seconds(1025):.2g} s at gamma = 0)")
     if method == "direct":
         return f"direct method, {direct}"
     if method == "fast":

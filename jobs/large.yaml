@@ -4,7 +4,7 @@
 # of a 2-core Intel Xeon takes about 18 s for a realization at L = 1025 and up to about 3
 # minutes at L = 2049 (1.4 s at gamma = 0, 1.6 minutes at gamma = 3, 3 at gamma = 1, 2.2 and
 # 9), so the 2049 row alone is about 2.5 core-hours: a cluster's job (`fbm-campaign plan
-# jobs/large.yaml` says 3, since its cost model takes the slowest gamma at each size).
+# jobs/large.yaml` says 2.8, since its cost model takes the slowest gamma at each size but 0).
 # L = 4097 is not here: a realization there took 32 minutes at gamma = 2.2 and 2.8 GiB
 # (bench/README.md), so a row of 4 realizations at 14 gammas is about a core-day.
 #

@@ -348,6 +348,30 @@ def test_the_fast_cost_model_runs_through_its_measurements():
     assert expected_seconds(257, "direct") == pytest.approx(COST_C0 + COST_C2 * 257.0 ** 4)
 
 
+def test_the_cost_model_gives_gamma_0_its_own_figures():
+    """gamma = 0 by the fast method runs its own uniform path, at under 6 % of the cost of the
+    others from L = 513 up: the model lists its measured seconds apart; every other gamma,
+    and the direct method at any gamma, cost what the size alone says."""
+    from campaign.tasks import (COST_C0, UNIFORM_SECONDS, expected_cost, expected_seconds,
+                                uniform_seconds)
+    for L, t in UNIFORM_SECONDS:
+        assert uniform_seconds(L) == pytest.approx(t, rel=1e-12)
+        assert expected_seconds(L, "fast", 0.0) == pytest.approx(COST_C0 + t, rel=1e-12)
+        assert expected_seconds(L, "fast", 2.2) == expected_seconds(L, "fast")
+        if L >= 513:
+            assert expected_seconds(L, "auto", 0.0) < 0.1 * expected_seconds(L, "auto", 9.0)
+    assert expected_seconds(33, "auto", 0.0) == expected_seconds(33, "auto", 2.2)  # direct
+    assert expected_seconds(257, "direct", 0.0) == expected_seconds(257, "direct", 1.0)
+    rows = np.array([(1025, 0.0), (1025, 2.2), (1025, 0.0), (65, 9.0), (33, 0.0)],
+                    dtype=[("L", np.int32), ("gamma", np.float64)])
+    assert expected_cost(rows) == pytest.approx(
+        2 * expected_seconds(1025, "auto", 0.0) + expected_seconds(1025) +
+        expected_seconds(65) + expected_seconds(33), rel=1e-12)
+    assert expected_cost(rows, "direct") == pytest.approx(
+        3 * expected_seconds(1025, "direct") + expected_seconds(65, "direct") +
+        expected_seconds(33, "direct"), rel=1e-12)
+
+
 def test_plan_status_verify(tmp_path):
     spec = write_spec(str(tmp_path))
     p = run_campaign_cli("plan", spec, check=0)
