@@ -61,8 +61,9 @@ class RunOptions:
 
 
 class Todo:
-    """The tasks a run will do, longest first (cost grows as N^2, so no large task starts last
-    while the others idle): aligned arrays of their table row indices and identity rows."""
+    """The tasks a run will do, the largest L first: aligned arrays of their table row indices
+    and identity rows. (The manager hands them out by estimated cost, the longest first, so
+    that no large task starts last while the others idle.)"""
 
     def __init__(self, index, rows):
         order = np.lexsort((rows["realization"], rows["gamma"], -rows["L"].astype(np.int64)))

@@ -101,12 +101,6 @@ def _message(bundle):
     return {key: bundle[key] for key in ("tasks", "isolate", "timeout")}
 
 
-def _kind(L, gamma):
-    """What a task's cost depends on: its size, and whether gamma = 0 (the fast method's
-    uniform path, far cheaper; campaign.tasks.expected_seconds)."""
-    return int(L), bool(gamma == 0.0)
-
-
 class _Lane:
     """The pending tasks of one kind (positions into the todo), in order, and their cost."""
 
@@ -129,7 +123,7 @@ class Manager:
 
     Parameters
     ----------
-    todo : run.Todo, the tasks to run, longest first.
+    todo : run.Todo, the tasks to run, by size; they go out by cost, the longest first.
     record : callable(outcomes) storing a list of (kind, index, row, extra) outcomes at once
         (in the funnel path writing their rows first); raises OSError when it cannot.
     started : callable(tasks, rank) noting that the (index, row) tasks went to ``rank``.
@@ -155,13 +149,19 @@ class Manager:
         L, zero = todo.rows["L"], todo.rows["gamma"] == 0.0
         suspect = np.isin(todo.index, np.fromiter(suspects, dtype=np.int64))
         self.suspects = deque(int(k) for k in np.flatnonzero(suspect))
+        # gamma = 0 has lanes of its own where the model gives it its own figure (the fast
+        # method's uniform path), so that its tasks are neither costed nor timed as the others.
+        self._apart = {}          # L: whether gamma = 0 has a figure of its own there
         lanes = []
         for size in np.unique(L)[::-1]:
-            for uniform in (False, True):
-                positions = np.flatnonzero((L == size) & (zero == uniform) & ~suspect)
+            for uniform in (False, True) if self._zero_apart(int(size)) else (None,):
+                mask = (L == size) & ~suspect
+                if uniform is not None:
+                    mask &= zero == uniform
+                positions = np.flatnonzero(mask)
                 if len(positions):
                     cost = expected_seconds(int(size), method, 0.0 if uniform else None)
-                    lanes.append(_Lane((int(size), uniform), cost, positions))
+                    lanes.append(_Lane((int(size), bool(uniform)), cost, positions))
         self.lanes = sorted(lanes, key=lambda lane: -lane.cost)     # the longest first
         self.record = record
         self.started = started
@@ -187,6 +187,18 @@ class Manager:
         self.workers = 1
 
     # -- choices ---------------------------------------------------------------------------
+    def _zero_apart(self, L):
+        """Whether the cost model gives gamma = 0 a figure of its own at size L."""
+        if L not in self._apart:
+            self._apart[L] = expected_seconds(L, self.method, 0.0) != \
+                expected_seconds(L, self.method)
+        return self._apart[L]
+
+    def _kind(self, L, gamma):
+        """What a task's estimate goes by: its size, and whether it is gamma = 0 where the
+        model has a figure of its own for that (campaign.tasks.expected_seconds)."""
+        return int(L), bool(gamma == 0.0) and self._zero_apart(int(L))
+
     def _cost(self, k):
         """Estimated seconds of todo position k."""
         row = self.todo.rows[k]
@@ -281,12 +293,14 @@ class Manager:
     def _expect(self, k):
         """Expected seconds of todo position k, by the cost model and this run's speed."""
         row = self.todo.rows[k]
-        return self._cost(k) * self._speed_factor(_kind(row["L"], row["gamma"]))
+        return self._cost(k) * self._speed_factor(self._kind(row["L"], row["gamma"]))
 
     def _heads(self):
-        """The todo positions that could go next: every suspect, and each lane's next."""
-        return list(self.suspects) + [lane.positions[lane.next] for lane in self.lanes
-                                      if len(lane)]
+        """The todo positions that could go next: every suspect while there are any (they go
+        first), else each lane's next."""
+        if self.suspects:
+            return list(self.suspects)
+        return [lane.positions[lane.next] for lane in self.lanes if len(lane)]
 
     def _no_fit(self, shortest, left):
         self.stopped_by = self.stopped_by or "time limit (no pending task would finish in time)"
@@ -316,7 +330,7 @@ class Manager:
             self._remaining -= est
             self._spent += est
             if kind == "done" and row["wall_time"] > 0:
-                self._speed.setdefault(_kind(row["L"], row["gamma"]), []).append(
+                self._speed.setdefault(self._kind(row["L"], row["gamma"]), []).append(
                     float(row["wall_time"]) / est)
             self.progress.update(finished=kind == "done", failed=kind == "failed",
                                  remaining_cost=self._remaining, spent_cost=self._spent)

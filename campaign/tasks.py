@@ -134,9 +134,10 @@ def expected_cost(rows, method="auto") -> float:
 
 
 def expected_seconds(L, method="auto", gamma=None) -> float:
-    """Estimated wall time of one task at size L on one core of the reference machine, by the
-    algorithm ``method`` resolves to at that size (``sim.resolve_method``). Only gamma = 0
-    changes it (the fast method's uniform path); None stands for any other gamma."""
+    """Estimated wall time of one task at size L on one core of the reference machines (the
+    Xeon and EPYC of bench/README.md), by the algorithm ``method`` resolves to at that size
+    (``sim.resolve_method``). Only gamma = 0 changes it (the fast method's uniform path);
+    None stands for any other gamma."""
     if sim.resolve_method(int(L), 1.0 if gamma is None else gamma, method) == "fast":
         return COST_C0 + (uniform_seconds(L) if gamma == 0.0 else fast_seconds(L))
     N = float(L) * float(L)

@@ -372,6 +372,20 @@ def test_the_cost_model_gives_gamma_0_its_own_figures():
         expected_seconds(33, "direct"), rel=1e-12)
 
 
+def test_the_manager_hands_out_by_cost_with_gamma_0_apart_only_where_it_costs_less():
+    from campaign.run import Todo
+    from campaign.scheduler import Manager, StopFlag
+    from campaign.store import IDENTITY_DTYPE
+    rows = np.zeros(8, IDENTITY_DTYPE)
+    rows["L"], rows["gamma"] = [33, 33, 513, 513, 1025, 1025, 4097, 4097], [0.0, 2.2] * 4
+    kinds = {m: [lane.kind for lane in Manager(Todo(np.arange(8), rows), None, None, None,
+                                               StopFlag(), method=m).lanes]
+             for m in ("auto", "direct")}
+    assert kinds["auto"] == [(4097, False), (1025, False), (4097, True), (513, False),
+                             (1025, True), (513, True), (33, False)]   # 33: direct, any gamma
+    assert kinds["direct"] == [(4097, False), (1025, False), (513, False), (33, False)]
+
+
 def test_plan_status_verify(tmp_path):
     spec = write_spec(str(tmp_path))
     p = run_campaign_cli("plan", spec, check=0)

@@ -102,14 +102,15 @@ def test_nothing_fits_the_time_limit_is_exit_5(tmp_path):
 
 
 def test_the_time_limit_knows_gamma_0_is_cheap(tmp_path):
-    """At L = 1025 a task is estimated at 18 s, but at gamma = 0 (its own path) at well under
-    a second: a 10 s limit runs that one, and leaves the other, instead of exit 5."""
+    """At L = 1025 a task is estimated at 18.1 s, but at gamma = 0 (its own path) at well under
+    a second: a 17 s limit (start-up and a cold numba cache included) runs that one, and
+    leaves the other, instead of exit 5."""
     spec = write_spec(str(tmp_path), gamma="[0.0, 2.2]", L="[1025]", realizations=1, maps=0)
     plan = run_campaign_cli("plan", spec, check=0).stdout
     assert re.search(r"L = 1025:      1 tasks x   18\.\d+ s = .* a bundle\n", plan), plan
     assert re.search(r"L = 1025:      1 tasks x    0\.\d+ s = .* a bundle \(gamma = 0\)",
                      plan), plan
-    p = run_campaign_cli("run", spec, "--time-limit", "10s", check=3)
+    p = run_campaign_cli("run", spec, "--time-limit", "17s", check=3)
     assert "no pending task would finish in time" in p.stderr, p.stderr
     assert run_campaign_cli("status", spec, "--counts", check=3).stdout == "1 0 1 2\n"
     with h5py.File(str(tmp_path / "t.h5"), "r") as f:
