@@ -295,8 +295,9 @@ def main(argv=None):
         return 0
     python = sys.executable
     print(f"{len(chosen)} mutants; each applied to a copy of {REPO}, its tests run there\n")
-    print(f"| {'mutant':58s} | {'file':20s} | result   | seconds |")
-    print(f"|{'-' * 60}|{'-' * 22}|----------|---------|")
+    wide = max(len(m.path) for m in MUTANTS)       # the file column fits every path
+    print(f"| {'mutant':58s} | {'file':{wide}s} | result   | seconds |")
+    print(f"|{'-' * 60}|{'-' * (wide + 2)}|----------|---------|")
     results = []
     t0 = time.time()
     for m in chosen:
@@ -304,7 +305,7 @@ def main(argv=None):
         if args.baseline:
             state = {"SURVIVED": "passes", "caught": "FAILS"}.get(state, state)
         results.append((m, state, detail))
-        print(f"| {m.name:58s} | {m.path:20s} | {state:8s} | {secs:7.1f} |", flush=True)
+        print(f"| {m.name:58s} | {m.path:{wide}s} | {state:8s} | {secs:7.1f} |", flush=True)
     good = "passes" if args.baseline else "caught"
     bad = [(m, s, d) for m, s, d in results if s != good]
     print(f"\n{len(results) - len(bad)} of {len(results)} {good} in {time.time() - t0:.0f} s")
