@@ -17,7 +17,8 @@ from .scheduler import BUNDLE_SECONDS, bundle_size
 from .space import PER_ROW, bytes_text
 from .spec import load_spec
 from .store import TASK_DTYPE, Layout, read_table
-from .tasks import cost_model_text, expected_cost, expected_seconds, n_tasks, spec_grid
+from .tasks import (cost_model_text, expected_cost, expected_seconds, n_tasks, spec_grid,
+                    zero_apart)
 
 
 def file_size_estimate(spec) -> int:
@@ -59,7 +60,7 @@ def plan_text(spec) -> str:
         each, each0 = expected_seconds(size, spec.method), expected_seconds(size, spec.method, 0.0)
         # A line a size; two where gamma = 0 costs less (the fast method's own path).
         groups = ([(at & ~zero, each, ""), (at & zero, each0, " (gamma = 0)")]
-                  if each0 != each else [(at, each, "")])
+                  if zero_apart(size, spec.method) else [(at, each, "")])
         for mask, c, note in groups:
             n = int(np.count_nonzero(mask))
             if n:

@@ -24,7 +24,7 @@ from concurrent.futures import ThreadPoolExecutor, wait
 import numpy as np
 
 from .signals import STOP_SIGNALS, early_reason
-from .tasks import expected_cost, expected_seconds
+from .tasks import expected_cost, expected_seconds, zero_apart
 from .worker import TAG_RESULT, TAG_TASK, run_bundle
 
 # Polling: the first checks come quickly (a reply is often on its way), then the pauses
@@ -188,10 +188,9 @@ class Manager:
 
     # -- choices ---------------------------------------------------------------------------
     def _zero_apart(self, L):
-        """Whether the cost model gives gamma = 0 a figure of its own at size L."""
+        """campaign.tasks.zero_apart, once a size."""
         if L not in self._apart:
-            self._apart[L] = expected_seconds(L, self.method, 0.0) != \
-                expected_seconds(L, self.method)
+            self._apart[L] = zero_apart(L, self.method)
         return self._apart[L]
 
     def _kind(self, L, gamma):

@@ -144,6 +144,12 @@ def expected_seconds(L, method="auto", gamma=None) -> float:
     return COST_C0 + COST_C2 * N * N
 
 
+def zero_apart(L, method="auto") -> bool:
+    """Whether gamma = 0 has a figure of its own at size L (the fast method's uniform path),
+    so that its tasks are costed, bundled and timed apart from the others of that size."""
+    return expected_seconds(L, method, 0.0) != expected_seconds(L, method)
+
+
 def fast_seconds(L) -> float:
     """The fast method's measured seconds at size L (FAST_SECONDS), a power of N between the
     two sizes around L, or beyond the ends that of the two nearest."""
