@@ -177,11 +177,12 @@ def speed(args):
 
 def fft_error(args):
     """The flush's error against exact sums at random sites of random maps, by the route the
-    fast method takes at each L (sim.fast._flush_py: two real transforms up to L = 1025, one
-    complex one above): for the intact sums, max |FFT - exact| / far_scale (the constants
-    behind the guard of the intact sums, _FFT_REL_ERR and _FFT_REL_ERR_LARGE); for the
-    margins, the pending far field's error against its largest value at the sites, by this
-    route and by two real transforms side by side."""
+    fast method takes at each L (sim.fast._flush_py: scipy's two real transforms up to
+    L = 1025, ducc0's one complex one above): for the intact sums, max |FFT - exact| /
+    far_scale (the constants behind the guard of the intact sums, _FFT_REL_ERR and
+    _FFT_REL_ERR_LARGE); for the margins, the pending far field's error against its largest
+    value at the sites, by this route and by the same library's two real transforms (the
+    fallback above L = 1025) side by side."""
     print("## FFT error: the flush against exact sums at random sites of random maps (f "
           "intact: 0.9, 0.5, 0.05, 0.005; pending loads U(0, 1) on 7208 broken sites, or on "
           "all of them if fewer)\n")
@@ -203,11 +204,11 @@ def fft_error(args):
                 broken_sites = np.flatnonzero(intact == 0)
                 sites = rng.choice(broken_sites, min(7208, broken_sites.size), replace=False)
                 cgrid[sites] = rng.random(sites.size)
-                out = []
-                for kf in (k_full, np.empty((0, 0))):
-                    m, zbase = np.zeros(N), np.zeros(N)
-                    fast._flush_py(cgrid, intact, m, zbase, kf_hat, L, True, True, kf)
-                    out.append((-m.reshape(L, L), zbase.reshape(L, L)))
+                m, zbase = np.zeros(N), np.zeros(N)
+                fast._flush_py(cgrid, intact, m, zbase, kf_hat, L, True, True, k_full)
+                out = [(-m.reshape(L, L), zbase.reshape(L, L)),   # the route, and its real pair
+                       tuple(fast.convolve_far(v.reshape(L, L), kf_hat, L, large)
+                             for v in (cgrid, intact.astype(np.float64)))]
                 f = intact.mean()
                 ex_m, got_m, got_real = [], [], []
                 for _ in range(args.fft_sites):
@@ -225,11 +226,49 @@ def fft_error(args):
                 merr_real.append(max(np.abs(np.subtract(got_real, ex_m))) / top)
             bound = (f"{fast._FFT_REL_ERR_LARGE:.0e} sqrt(f)" if large
                      else f"{fast._FFT_REL_ERR:.0e}")
-            print(f"| {L} | {'one complex' if large else 'two real'} | {gamma:g} | "
+            print(f"| {L} | {'ducc0, one complex' if large else 'scipy, two real'} | {gamma:g} | "
                   f"{len(errs)} | {max(errs):.2e} | {np.median(errs):.2e} | "
                   f"{max(scaled):.2e} | {max(scaled_real):.2e} | {bound} | {max(merr):.1e} | "
                   f"{max(merr_real):.1e} |",
                   flush=True)
+    print()
+
+
+def flush_time(args):
+    """Seconds of one flush (sim.fast._flush_py, both convolutions due, by the route each L
+    takes) on a random map with 70 % of the fibers intact and the default pending list's
+    loads on broken sites, against the flush of ``--against REV`` on the same maps, the two
+    alternated: the median of ``--repeats`` each."""
+    base = fast_at(args.against) if args.against else None
+    extra = f" {args.against} s | vs {args.against} |" if base else ""
+    print(f"## one flush, both convolutions due (median of {args.repeats}, alternated)\n")
+    print(f"| L | pending | fast s |{extra}")
+    print("|---:|---:|---:|" + ("---:|---:|" if base else ""))
+    rng = np.random.default_rng(3)
+    for L in args.flush_time:
+        N = L * L
+        pmax = fast.default_params(L, 2.2)[2]
+        kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, 2.2, 8, 64)
+        large = L > fast._FFT_LARGE_L
+        k_full = fast.full_spectrum(kf_hat, L) if large else np.empty((0, 0))
+        intact = (rng.random(N) > 0.3).astype(np.uint8)
+        cgrid = np.zeros(N)
+        cgrid[rng.choice(np.flatnonzero(intact == 0), pmax, replace=False)] = rng.random(pmax)
+        times = {}
+        for _ in range(args.repeats):
+            for name, module in (("fast", fast), ("base", base)):
+                if module is None:
+                    continue
+                m, zbase = np.zeros(N), np.zeros(N)
+                t0 = time.perf_counter()
+                module._flush_py(cgrid, intact, m, zbase, kf_hat, L, True, True, k_full)
+                times.setdefault(name, []).append(time.perf_counter() - t0)
+        t = statistics.median(times["fast"])
+        row = f"| {L} | {pmax} | {t:.3f} |"
+        if base:
+            tb = statistics.median(times["base"])
+            row += f" {tb:.3f} | {tb / t:.2f} |"
+        print(row, flush=True)
     print()
 
 
@@ -373,6 +412,8 @@ def main(argv=None):
     p.add_argument("--fft-error", type=int, nargs="*", default=[], metavar="L",
                    help="measure the FFT convolution's error at these sizes")
     p.add_argument("--fft-sites", type=int, default=15, help="sites per map of --fft-error")
+    p.add_argument("--flush-time", type=int, nargs="*", default=[], metavar="L",
+                   help="seconds of one flush at these sizes (against --against REV's)")
     p.add_argument("--gathers", type=int, nargs="*", default=[], metavar="L",
                    help="ns per pending term by both layouts of the far kernel's table")
     p.add_argument("--check-L", type=int, default=0, metavar="L",
@@ -392,6 +433,8 @@ def main(argv=None):
     print(f"# fast method vs direct method\n# machine: {machine()}\n")
     if args.fft_error:
         fft_error(args)
+    if args.flush_time:
+        flush_time(args)
     if args.gathers:
         gathers(args)
     if args.L:

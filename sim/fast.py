@@ -60,14 +60,17 @@ maps; the loads differ only in rounding (the order of additions, and the FFT's e
 margin is that close to another or to its threshold. bench/bench_fast.py counts how often:
 never, in 750 realizations.
 
-The flush runs scipy's FFT in object mode (``numba.objmode``); the rest is compiled. Above
-L = 1025 its two convolutions (the pending loads, the intact map) run as one complex
-transform, faster at those sizes (:func:`_flush_py`). The FFT's rounding depends on the scipy
-build, so the fast method is reproducible bit for bit on a given installation, not across
-them (the direct method is, on any machine with the same C math library: :mod:`sim.libm`).
+The flush runs its FFTs in object mode (``numba.objmode``); the rest is compiled. Up to
+L = 1025 they are scipy's; above it ducc0's (half the time at 2049 and 4097), and the flush's
+two convolutions (the pending loads, the intact map) run as one complex transform
+(:func:`_flush_py`). The FFT's rounding depends on the scipy and ducc0 builds (a campaign
+file records both versions), so the fast method is reproducible bit for bit on a given
+installation, not across them (the direct method is, on any machine with the same C math
+library: :mod:`sim.libm`).
 """
 import math
 
+import ducc0
 import numpy as np
 import scipy.fft
 from numba import njit, objmode, types
@@ -128,44 +131,59 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full):
     """Apply every pending far field (cgrid) to the margins (``margins``); rebuild the far
     intact sums (``sums``).
 
-    Both are circular convolutions with Kfar on the L x L torus, by real FFTs. Each is left
-    out where it would change nothing: the margins with nothing pending (cgrid is zero), the
-    sums with no failure since they were last rebuilt (the same map gives the same bits).
+    Both are circular convolutions with Kfar on the L x L torus, by FFTs. Each is left out
+    where it would change nothing: the margins with nothing pending (cgrid is zero), the sums
+    with no failure since they were last rebuilt (the same map gives the same bits).
 
-    Given ``k_full`` (Kfar's whole spectrum, which is real: Kfar is even), the two run as one
-    complex transform, the pending loads the real part and the intact map the imaginary one.
-    That is for the sizes above _FFT_LARGE_L: on pocketfft's Bluestein path a real transform
-    costs about three quarters of a complex one. The two parts share the transform's
-    rounding. With loads spread over many failures it follows the largest values in the
-    transform, the maps' sums (the zero frequency): the loads are scaled by a power of two
-    (exactly) so that theirs is about an eighth of the intact count (0.09 to 0.18 of it).
-    The intact sums then keep about the error of their own real transform, which their
-    guard's bound rests on, and the pending far field's grows 1.4 to 6 times, to under 1e-14
-    of its largest value (bench_fast.py --fft-error measures both). One load far above the
-    others (a failure with few intact fibers near it, at large gamma) would swamp the intact
-    sums instead, by up to 90 times at L = 257: where the largest scaled load exceeds half
-    the intact map's norm (sqrt of the intact count), the two run as two real transforms.
+    Given ``k_full`` (Kfar's whole spectrum, which is real: Kfar is even), the sizes above
+    _FFT_LARGE_L, the transforms are ducc0's (half the time of scipy's pocketfft at 2049 =
+    3 x 683 and 4097 = 17 x 241, bench/README.md), and the two convolutions run as one
+    complex transform, the pending loads the real part and the intact map the imaginary one:
+    for those factors a real transform costs about three quarters of a complex one. The two
+    parts share the transform's rounding. With loads spread over many failures it follows
+    the largest values in the transform, the maps' sums (the zero frequency): the loads are
+    scaled by a power of two (exactly) so that theirs is about an eighth of the intact count
+    (0.09 to 0.18 of it). The intact sums then keep about the error of their own real
+    transform, which their guard's bound rests on, and the pending far field's grows 1.4 to 6
+    times, to under 1e-14 of its largest value (bench_fast.py --fft-error measures both). One
+    load far above the others (a failure with few intact fibers near it, at large gamma)
+    would swamp the intact sums instead, by up to 90 times at L = 257: where the largest
+    scaled load exceeds half the intact map's norm (sqrt of the intact count), the two run
+    as two real transforms. Without ``k_full`` (L <= _FFT_LARGE_L) they are scipy's real
+    transforms, as every result there was made with.
     """
-    if margins and sums and k_full.size:
+    large = bool(k_full.size)
+    if margins and sums and large:
         total = float(cgrid.sum())                   # the loads c_j = sigma_j / Z_j are >= 0
         n = float(intact.sum())
         s = math.ldexp(1.0, round(math.log2(0.125 * n / total))) if total > 0.0 < n else 0.0
         if 0.0 < s * float(cgrid.max()) <= 0.5 * math.sqrt(n):
             z = np.empty((L, L), dtype=np.complex128)
             _pack(cgrid, intact, s, z)
-            z = scipy.fft.fft2(z, workers=1, overwrite_x=True)
+            ducc0.fft.c2c(z, axes=(0, 1), forward=True, out=z, nthreads=1)
             z *= k_full
-            z = scipy.fft.ifft2(z, workers=1, overwrite_x=True)
+            ducc0.fft.c2c(z, axes=(0, 1), forward=False, inorm=2, out=z, nthreads=1)
             _unpack(z, 1.0 / s, m, zbase)
             return
     if margins:
-        c_hat = scipy.fft.rfft2(cgrid.reshape(L, L), workers=1)
-        c_hat *= kf_hat
-        m -= scipy.fft.irfft2(c_hat, s=(L, L), workers=1).reshape(L * L)  # broken stay +inf
+        m -= convolve_far(cgrid.reshape(L, L), kf_hat, L, large).reshape(L * L)  # broken: +inf
     if sums:
-        i_hat = scipy.fft.rfft2(intact.reshape(L, L).astype(np.float64), workers=1)
-        i_hat *= kf_hat
-        zbase[:] = scipy.fft.irfft2(i_hat, s=(L, L), workers=1).reshape(L * L)
+        zbase[:] = convolve_far(intact.reshape(L, L).astype(np.float64), kf_hat, L,
+                                large).reshape(L * L)
+
+
+def convolve_far(a, kf_hat, L, large):
+    """The circular convolution of the real L x L map ``a`` with Kfar (``kf_hat``: its half
+    spectrum) by one real FFT and its inverse: ducc0's where ``large`` (the sizes above
+    _FFT_LARGE_L), scipy's otherwise."""
+    if large:
+        a_hat = ducc0.fft.r2c(a, axes=(0, 1), forward=True, nthreads=1)
+        a_hat *= kf_hat
+        return ducc0.fft.c2r(a_hat, axes=(0, 1), forward=False, lastsize=L, inorm=2,
+                             nthreads=1, allow_overwriting_input=True)
+    a_hat = scipy.fft.rfft2(a, workers=1)
+    a_hat *= kf_hat
+    return scipy.fft.irfft2(a_hat, s=(L, L), workers=1)
 
 
 @njit(cache=True, nogil=True)

@@ -85,8 +85,9 @@ def test_rows_equal_the_simulator_alone(reference):
         assert np.all(table["status"] == DONE)
         spec_text = f.attrs["spec"]
         assert "seed: 2002" in spec_text and len(f.attrs["spec_sha256"]) == 64
-        for key in ("git_commit", "numpy_version", "numba_version", "h5py_version",
-                    "mpi4py_version", "mpi_library", "fbmsweep_version", "created"):
+        for key in ("git_commit", "numpy_version", "numba_version", "scipy_version",
+                    "ducc0_version", "h5py_version", "mpi4py_version", "mpi_library",
+                    "fbmsweep_version", "created"):
             assert f.attrs[key], key
         for row in table:
             real = sim.simulate(int(row["L"]), float(row["gamma"]), seed=int(row["seed"]))

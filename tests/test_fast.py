@@ -346,11 +346,13 @@ def test_the_listed_path_changes_no_bit(L, gamma):
 
 @pytest.mark.parametrize("L", [17, 32, 33])
 def test_one_complex_flush_is_the_two_real_ones(L):
-    """The large sizes' flush (one complex transform of the pending loads and the intact map,
-    Kfar's whole spectrum from its half) against the two real ones: the same convolutions to
-    the FFT's rounding, whatever the loads' scale; and where only one of the two is due, the
-    loads are all zero, or one load stands far above the others (its rounding would swamp
-    the intact sums), the very same bits."""
+    """The large sizes' flush (given Kfar's whole spectrum: one complex transform of the
+    pending loads and the intact map, by ducc0) against the two real ones (scipy's, as at
+    L <= 1025): the same convolutions to the FFT's rounding, whatever the loads' scale. Where
+    only one of the two is due, the loads are all zero, or one load stands far above the
+    others (its rounding would swamp the intact sums), each route gives the very bits of its
+    own library's real convolution (convolve_far), and those of both libraries agree with
+    the exact sums within the guard's bound."""
     N = L * L
     rng = np.random.default_rng(L)
     kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, 2.2, 2, 3)
@@ -359,46 +361,57 @@ def test_one_complex_flush_is_the_two_real_ones(L):
     np.testing.assert_allclose(k_full, np.fft.fft2(grid).real, rtol=0, atol=1e-14 * far_scale)
     np.testing.assert_array_equal(k_full[:, 1:], k_full[:, :0:-1])      # Kfar is even
     dense = [np.roll(grid, (y, x), (0, 1)).reshape(N) for y in range(L) for x in range(L)]
+    routes = (("complex", k_full), ("real", np.empty((0, 0))))
 
     def exact(v):                                        # the sums at every site, rounded once
         return np.array([math.fsum(row * v) for row in dense])
 
+    def real_pair(v, kf):                                # the route's own real convolution
+        return fast.convolve_far(v.reshape(L, L), kf_hat, L, kf.size > 0).reshape(N)
+
     for scale in (1e-9, 1.0, 1e6):
         intact = (rng.random(N) > 0.4).astype(np.uint8)
+        imap = intact.astype(np.float64)
         cgrid = np.where(intact == 0, scale * rng.random(N), 0.0)
+        bound = fast._FFT_REL_ERR_LARGE * math.sqrt(intact.mean()) * far_scale
+        exact_far = exact(cgrid)
+        exact_z = exact(imap)
         out = {}
-        for route, kf in (("complex", k_full), ("real", np.empty((0, 0)))):
+        for route, kf in routes:
             for margins, sums in ((True, True), (True, False), (False, True)):
                 m, zbase = np.zeros(N), np.full(N, -1.0)
                 fast._flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, kf)
                 out[route, margins, sums] = m, zbase
-        for key in ((True, False), (False, True)):   # one due: the same route, the same bits
-            for a, b in zip(out[("complex",) + key], out[("real",) + key]):
-                np.testing.assert_array_equal(a, b)
+            # one due: that convolution alone, by the route's library, the very same bits
+            m, zbase = out[route, True, False]
+            np.testing.assert_array_equal(m, -real_pair(cgrid, kf))
+            np.testing.assert_array_equal(zbase, np.full(N, -1.0))
+            m, zbase = out[route, False, True]
+            np.testing.assert_array_equal(m, np.zeros(N))
+            np.testing.assert_array_equal(zbase, real_pair(imap, kf))
+            assert np.abs(zbase - exact_z).max() <= bound
+            assert np.abs(real_pair(cgrid, kf) - exact_far).max() <= (
+                1e-14 * np.abs(exact_far).max())
         m, zbase = out["complex", True, True]
         mr, zr = out["real", True, True]
         assert not np.array_equal(zbase, zr)          # the complex route did run
-        exact_far = exact(cgrid)
-        exact_z = exact(intact.astype(np.float64))
+        assert not np.array_equal(zbase, real_pair(imap, k_full))
         assert np.abs(m + exact_far).max() <= 1e-14 * np.abs(exact_far).max()
-        bound = fast._FFT_REL_ERR_LARGE * math.sqrt(intact.mean()) * far_scale
         assert np.abs(zbase - exact_z).max() <= bound
         assert np.abs(zr - exact_z).max() <= bound
         one = cgrid.copy()
         one[np.flatnonzero(intact == 0)[0]] = 1e3 * scale     # one load far above the rest
-        for kf in (k_full, np.empty((0, 0))):
+        for route, kf in routes:                                # falls back to two real ones
             m, zbase = np.zeros(N), np.full(N, -1.0)
             fast._flush_py(one, intact, m, zbase, kf_hat, L, True, True, kf)
-            out[kf.size > 0] = m, zbase
-        for a, b in zip(out[True], out[False]):
-            np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(m, -real_pair(one, kf))
+            np.testing.assert_array_equal(zbase, real_pair(imap, kf))
     zero, m0 = np.zeros(N), rng.random(N)
-    for kf in (k_full, np.empty((0, 0))):
+    for route, kf in routes:
         m, zbase = m0.copy(), np.full(N, -1.0)
         fast._flush_py(zero, intact, m, zbase, kf_hat, L, True, True, kf)
-        out[kf.size > 0] = m, zbase
-    for a, b in zip(out[True], out[False]):
-        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(m, m0 - real_pair(zero, kf))
+        np.testing.assert_array_equal(zbase, real_pair(intact.astype(np.float64), kf))
 
 
 def test_the_large_sizes_flush_by_one_complex_transform():
