@@ -83,11 +83,32 @@ def run_fast(th, L, gamma, module=fast):
     stops as STOP says where it can (a baseline from before 3f447b5 runs to the end), so
     that --against measures the change, not the stop."""
     R, B, pmax, kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = tables_of(L, gamma, module)
-    args = (th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B, T, pmax,
-            far_scale, False)
+    return _call(module, (th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R,
+                          B, T, pmax, far_scale, False))
+
+
+def _call(module, args):
+    """module.run_fast(*args), stopping as STOP says where the module can (the keyword given
+    or left out the same way every time: numba compiles each apart)."""
     if "stop_when_certain" in module.run_fast.py_func.__code__.co_varnames:
         return module.run_fast(*args, stop_when_certain=STOP[0])
     return module.run_fast(*args)
+
+
+def warm(module=fast):
+    """Compile ``module``'s fast method outside the timings, for each layout of the far
+    kernel's table (numba compiles each apart; the octant serves above L = 1025): a
+    baseline from fast_at has no numba cache on disk, and today's after an edit neither."""
+    th = sim.weibull_thresholds(9, 2.0, 0)
+    layouts = ((False, True) if "octant_table" in module.fast_tables.__code__.co_varnames
+               else (None,))
+    for octant in layouts:
+        R, B, pmax = module.default_params(9, 2.2)
+        extra = {} if octant is None else {"octant_table": octant}
+        kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = module.fast_tables(9, 2.2, R, B,
+                                                                            **extra)
+        _call(module, (th, 9, kernel_table(9, 2.2), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
+                       T, pmax, far_scale, False))
 
 
 def run_direct_as_simulate(table, th, L):
@@ -141,7 +162,7 @@ def speed(args):
           f"exact Z / transfers |{extra}")
     print("|---:|---:|---:|---:|---:|:---:|---:|---:|" + ("---:|---:|:---:|" if base else ""))
     if base:                                    # compile the baseline outside the timings
-        run_fast(sim.weibull_thresholds(9, 2.0, 0), 9, 2.2, base)
+        warm(base)
     times = {}
     for L in args.L:
         th = sim.weibull_thresholds(L, 2.0, seed=L)
@@ -428,7 +449,7 @@ def main(argv=None):
     STOP[0] = not args.to_the_end
 
     th = sim.weibull_thresholds(9, 2.0, 0)      # compile or load the caches outside timings
-    run_fast(th, 9, 2.2)
+    warm()
     run_direct(kernel_table(9, 2.2), th, 9, False, False)
     print(f"# fast method vs direct method\n# machine: {machine()}\n")
     if args.fft_error:

@@ -103,7 +103,9 @@ _BOUND_SLACK = 1e-9
 # random maps, and stays under 1.6e-15 sqrt(f) far_scale for f from 0.005 to 0.9 at L = 2049
 # and 4097; so it does with the pending loads in the same complex transform, as _flush_py has
 # it there: 1.58e-15 against 1.63e-15 by two real ones at the same 600 sites). The bound
-# taken there is 3e-15 sqrt(f) far_scale. A constant bound would recompute exactly most
+# taken there is 3e-15 sqrt(f) far_scale. ducc0's transforms, which serve there since
+# 2026-12-18, measured at most 1.43e-15 sqrt(f) far_scale (one complex transform) and
+# 1.48e-15 (two real ones) at 2049 and 4097. A constant bound would recompute exactly most
 # intact sums of the last avalanche, which are small: 222,549 of them at L = 2049, gamma = 2.2,
 # with 1e-14.
 _FFT_REL_ERR = 1e-15
