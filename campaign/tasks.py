@@ -17,9 +17,9 @@ COST_C2 = 7.4e-10
 # README.md, "The cost model"), a power of N between two of them and beyond the ends that of
 # the nearest two. Its cost grows faster than N^1.5 past the caches (x10 per doubling of L
 # above 513): the single power it had (0.02 s + 4e-8 s x N^1.5) was up to 2.8 times high.
-# At 2049 and 4097 (2026-12-18) the Xeon's figures divided by what ducc0's FFT gained: at
-# 2049 the slowest gamma's measured speed-up (gamma = 1, 1.22x: 180 s -> 148 s), at 4097 the
-# flushes' (491 of 2.2 s each, 1.88x faster), both rounded up.
+# At 2049 and 4097 (2026-12-18) the Xeon's figures less what ducc0's FFT gained: at 2049
+# each gamma's time divided by its measured speed-up, the largest (gamma = 1: 180 s / 1.22 =
+# 148 s) rounded up; at 4097 its 491 flushes of 2.2 s made 1.88 times faster, rounded up.
 FAST_SECONDS = ((65, 0.011), (129, 0.055), (257, 0.36), (513, 1.9), (1025, 18.1), (2049, 150.0),
                 (4097, 1450.0))
 # gamma = 0 by the fast method: a uniform kernel, run by its own O(N log N) path (sim.fast.

@@ -2,12 +2,13 @@
 # than the paper could ("limited precision of calculations" at L <= 257). Every size here
 # runs the fast method (method: auto takes it from L = 65 up; see bench/README.md). One core
 # takes about 18 s for a realization at L = 1025 (an Intel Xeon) and 1.3 to 3.3 minutes at
-# L = 2049 (an AMD EPYC: 2 s at gamma = 0, 1.3 minutes at gamma = 3, 2.6 at gamma = 2.2, 2.3
-# at gamma = 9 and 3.3 at gamma = 1 beside other work), so the 2049 row alone is about 2
+# L = 2049 (an AMD EPYC: 2.6 minutes at gamma = 2.2 alone; beside other work 1.3 at gamma =
+# 3, 2.3 at gamma = 9, 3.3 at gamma = 1; 2 s at gamma = 0), so the 2049 row alone is about 2
 # core-hours: a cluster's job (`fbm-campaign plan jobs/large.yaml` says 2.2 of 3.65, since
 # its cost model takes the slowest gamma at each size but 0). L = 4097 is not here: a
 # realization there took 50 minutes at gamma = 2.2 on the EPYC beside other work, and 3.0
-# GiB (bench/README.md), so a row of 4 realizations at 14 gammas is about two core-days.
+# GiB (bench/README.md); by the cost model's 24 minutes a row of 4 realizations at 13 gammas
+# but 0 is about a core-day.
 #
 #   sbatch jobs/slurm.sbatch jobs/large.yaml
 name: large

@@ -1,9 +1,11 @@
 """The fast method (sim.fast) against the direct method, the reference and its own bound."""
 import math
 
+import ducc0
 import numba
 import numpy as np
 import pytest
+import scipy.fft
 
 import reference
 import sim
@@ -368,6 +370,13 @@ def test_one_complex_flush_is_the_two_real_ones(L):
 
     def real_pair(v, kf):                                # the route's own real convolution
         return fast.convolve_far(v.reshape(L, L), kf_hat, L, kf.size > 0).reshape(N)
+
+    probe = rng.random((L, L))                           # the large sizes' library is ducc0's
+    probe_hat = ducc0.fft.r2c(probe, axes=(0, 1), forward=True, nthreads=1) * kf_hat
+    np.testing.assert_array_equal(fast.convolve_far(probe, kf_hat, L, True), ducc0.fft.c2r(
+        probe_hat, axes=(0, 1), forward=False, lastsize=L, inorm=2, nthreads=1))
+    np.testing.assert_array_equal(fast.convolve_far(probe, kf_hat, L, False), scipy.fft.irfft2(
+        scipy.fft.rfft2(probe, workers=1) * kf_hat, s=(L, L), workers=1))
 
     for scale in (1e-9, 1.0, 1e6):
         intact = (rng.random(N) > 0.4).astype(np.uint8)
