@@ -37,6 +37,7 @@ for every ``--gamma`` on three seeds (15 to 25 minutes).
 import argparse
 import atexit
 import importlib.util
+import inspect
 import math
 import os
 import re
@@ -259,7 +260,8 @@ def flush_time(args):
     """Seconds of one flush (sim.fast._flush_py, both convolutions due, by the route each L
     takes) on a random map with 70 % of the fibers intact and the default pending list's
     loads on broken sites, against the flush of ``--against REV`` on the same maps, the two
-    alternated: the median of ``--repeats`` each."""
+    alternated: the median of ``--repeats`` each. Each is given its transform's array as
+    run_fast gives it, where it takes one (``work``, from 2026-12-18 on)."""
     base = fast_at(args.against) if args.against else None
     extra = f" {args.against} s | vs {args.against} |" if base else ""
     print(f"## one flush, both convolutions due (median of {args.repeats}, alternated)\n")
@@ -276,13 +278,17 @@ def flush_time(args):
         cgrid = np.zeros(N)
         cgrid[rng.choice(np.flatnonzero(intact == 0), pmax, replace=False)] = rng.random(pmax)
         times = {}
+        kws = {name: {"work": np.empty((L, L), dtype=np.complex128)}
+               if module and large and "work" in inspect.signature(module._flush_py).parameters
+               else {} for name, module in (("fast", fast), ("base", base))}
         for _ in range(args.repeats):
             for name, module in (("fast", fast), ("base", base)):
                 if module is None:
                     continue
                 m, zbase = np.zeros(N), np.zeros(N)
+                kw = kws[name]
                 t0 = time.perf_counter()
-                module._flush_py(cgrid, intact, m, zbase, kf_hat, L, True, True, k_full)
+                module._flush_py(cgrid, intact, m, zbase, kf_hat, L, True, True, k_full, **kw)
                 times.setdefault(name, []).append(time.perf_counter() - t0)
         t = statistics.median(times["fast"])
         row = f"| {L} | {pmax} | {t:.3f} |"
@@ -295,17 +301,18 @@ def flush_time(args):
 
 def gathers(args):
     """ns per pending term of a candidate's far field (sim.fast._add_far), by both layouts of
-    the far kernel's table, the folded quarter and the octant, at each L of --gathers: the
-    default pending list (random sites, random loads) summed for 2,000 candidates, one at a
-    time (as the drive promotes them) or four from the same 8 x 8 block (as a step does),
-    the two layouts in turn, median of --repeats. Both must give the same bits. A timed run
-    calls _add_far from Python n / (candidates a pass) times, alike for both layouts: at small
-    L that overhead pulls the ratio towards 1."""
+    the far kernel's table, the folded quarter and the octant, and the octant asking the
+    caches fast.AHEAD failures ahead (as above L = PREFETCH_ABOVE_L), at each L of --gathers:
+    the default pending list (random sites, random loads) summed for 2,000 candidates, one at
+    a time (as the drive promotes them) or four from the same 8 x 8 block (as a step does),
+    the three in turn, median of --repeats. All must give the same bits. A timed run calls
+    _add_far from Python n / (candidates a pass) times, alike for each: at small L that
+    overhead pulls the ratios towards 1."""
     print("## gathers: ns per pending term, the far kernel's table as its folded quarter or "
           f"its octant (median of {args.repeats})\n")
     print("| L | pending | quarter MB | octant MB | candidates a pass | quarter ns | "
-          "octant ns | octant faster |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+          f"octant ns | octant faster | octant, {fast.AHEAD} ahead, ns | ahead faster |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     n = 2000
     for L in args.gathers:
         R, B, P = fast.default_params(L, 2.2)
@@ -314,31 +321,33 @@ def gathers(args):
         psx = rng.integers(0, L, P).astype(np.uint64)
         pc = rng.random(P)
         quarter = fast.fast_tables(L, 2.2, R, B, octant_table=False)[1]
-        layouts = [fast.far_layout(table, L) for table in (quarter, fast.octant(quarter))]
+        layouts = [fast.far_layout(table, L) + (0,) for table in (quarter, fast.octant(quarter))]
+        layouts.append(layouts[1][:3] + (fast.AHEAD,))
         for group in (1, 4):
             corner = rng.integers(0, L - 8, (2, n // group)).repeat(group, axis=1)
             cy, cx = (corner + rng.integers(0, 8, (2, n))).astype(np.int32)
 
-            def run(table, FY, FX):
+            def run(table, FY, FX, ahead):
                 far, zs = np.zeros(n), np.zeros(n)
                 FY, FX = fast._unsigned(FY), fast._unsigned(FX)
                 for k in range(0, n, group):
                     fast._add_far(cy, cx, far, zs, k, k + group, 0, P, P, table, L, psy, psx,
-                                  pc, FY, FX)
+                                  pc, FY, FX, ahead)
                 return far
 
-            if not np.array_equal(run(*layouts[0]), run(*layouts[1])):
-                raise SystemExit(f"L = {L}: the two layouts differ")
-            times = [[], []]
+            first = run(*layouts[0])
+            if not all(np.array_equal(first, run(*layout)) for layout in layouts[1:]):
+                raise SystemExit(f"L = {L}: the layouts differ")
+            times = [[], [], []]
             for _ in range(args.repeats):
                 for t, layout in zip(times, layouts):
                     t0 = time.perf_counter()
                     run(*layout)
                     t.append(time.perf_counter() - t0)
-            q, o = (statistics.median(t) / (n * P) * 1e9 for t in times)
+            q, o, a = (statistics.median(t) / (n * P) * 1e9 for t in times)
             print(f"| {L} | {P} | {layouts[0][0].nbytes / 1e6:.1f} | "
                   f"{layouts[1][0].nbytes / 1e6:.1f} | {group} | {q:.2f} | {o:.2f} | "
-                  f"{q / o:.2f} |", flush=True)
+                  f"{q / o:.2f} | {a:.2f} | {o / a:.2f} |", flush=True)
     print()
 
 

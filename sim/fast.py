@@ -46,6 +46,8 @@ are the bits of one sum at a time; tests hold them to that, bit for bit. Their t
 gathers from the far kernel's table, at random places: above L = OCTANT_ABOVE_L the table is
 kept as an octant (Kfar is symmetric in dx and dy), half the memory of the folded quarter, so
 that more of it stays in the caches; the values and their order are the same, so are the bits.
+There, too, a candidate's pass asks the caches for the values it will read a few failures on
+(a prefetch: no effect on any value), so that the misses overlap.
 
 Like the direct method, it can stop once the running avalanche is certain to break every fiber
 left (``stop_when_certain``, as :func:`sim.simulate` runs it; :func:`sim.kernels.
@@ -73,8 +75,10 @@ import math
 import ducc0
 import numpy as np
 import scipy.fft
+from llvmlite import ir
 from numba import njit, objmode, types
-from numba.extending import overload
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
 
 from .libm import power
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
@@ -121,6 +125,14 @@ Z_REL_TARGET = 1e-12
 # at most 2.1 MB, 0.73 to 0.97 times as fast. A whole L = 2049 run gained 3 % on the quiet
 # machine and 29 % beside other work (the caches contended). Not measured on other CPUs.
 OCTANT_ABOVE_L = 1025
+# How many pending failures ahead a candidate's pass asks the caches for its far kernel
+# values (a prefetch, _add_far), in the octant above PREFETCH_ABOVE_L: there its gathers, at
+# random places, leave the caches. Measured on one AMD EPYC VM (bench/README.md, a ninth
+# pass): at L = 4097 (a 16.8 MB octant) a term costs 2.4 to 2.7 times less, a whole run 1.65
+# times less; at 2049 (4.2 MB, mostly in the caches) 1.15 to 1.33 times more, so 2049 goes
+# without. No effect on any value.
+AHEAD = 32
+PREFETCH_ABOVE_L = 2049
 # Once at most N / ENDGAME fibers are intact, the rest runs by the direct method over them.
 ENDGAME = 64
 # Once at most N / LISTED fibers are intact, an exact intact sum or transfer (O(N) each, for
@@ -129,7 +141,7 @@ ENDGAME = 64
 LISTED = 4
 
 
-def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full):
+def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=None):
     """Apply every pending far field (cgrid) to the margins (``margins``); rebuild the far
     intact sums (``sums``).
 
@@ -153,6 +165,11 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full):
     scaled load exceeds half the intact map's norm (sqrt of the intact count), the two run
     as two real transforms. Without ``k_full`` (L <= _FFT_LARGE_L) they are scipy's real
     transforms, as every result there was made with.
+
+    ``work``, an L x L complex array or None, holds the complex transform: run_fast passes
+    one for the whole run, as a fresh array of that size costs page faults and zeroed pages
+    every flush (3 % of a flush at L = 2049, a quarter at 4097: bench/README.md). Its
+    contents in and out do not matter.
     """
     large = bool(k_full.size)
     if margins and sums and large:
@@ -160,7 +177,7 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full):
         n = float(intact.sum())
         s = math.ldexp(1.0, round(math.log2(0.125 * n / total))) if total > 0.0 < n else 0.0
         if 0.0 < s * float(cgrid.max()) <= 0.5 * math.sqrt(n):
-            z = np.empty((L, L), dtype=np.complex128)
+            z = work if work is not None else np.empty((L, L), dtype=np.complex128)
             _pack(cgrid, intact, s, z)
             ducc0.fft.c2c(z, axes=(0, 1), forward=True, out=z, nthreads=1)
             z *= k_full
@@ -312,11 +329,15 @@ def _kf_quarter(kfar, FY, FX, iy, ix):
     return kfar[FY[iy] + FX[ix]]
 
 
-def _kf_octant(kfar, FY, FX, iy, ix):
+def _octant_index(FX, iy, ix):
     a = FX[iy]
     b = FX[ix]
     hi = max(a, b)
-    return kfar[((hi * hi + hi) >> 1) + (a + b - hi)]
+    return ((hi * hi + hi) >> 1) + (a + b - hi)
+
+
+def _kf_octant(kfar, FY, FX, iy, ix):
+    return kfar[_octant_index(FX, iy, ix)]
 
 
 def _kf(kfar, FY, FX, iy, ix):
@@ -329,6 +350,43 @@ def _kf(kfar, FY, FX, iy, ix):
 @overload(_kf, inline="always")
 def _kf_typed(kfar, FY, FX, iy, ix):
     return _kf_octant if isinstance(FY, types.NoneType) else _kf_quarter
+
+
+@overload(_octant_index, inline="always")
+def _octant_index_typed(FX, iy, ix):
+    return _octant_index
+
+
+@intrinsic
+def _prefetch(typingctx, arr, idx):
+    """Ask the caches for arr[idx] (LLVM's llvm.prefetch: a read, to be kept in every
+    level), without waiting for it: no effect on any value. Nothing is read, so not even an
+    index outside the array could fault."""
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1]],
+                                       wraparound=False, boundscheck=False)
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = builder.module.declare_intrinsic(
+            "llvm.prefetch", [i8p], ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]))
+        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3),
+                          ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+    return types.void(arr, idx), codegen
+
+
+def _fetch(kfar, FY, FX, iy, ix):
+    """Ask the caches ahead for what _kf(kfar, FY, FX, iy, ix) will read: in the octant
+    (FY None), whose gathers leave the caches; nothing in the folded quarter."""
+
+
+@overload(_fetch, inline="always")
+def _fetch_typed(kfar, FY, FX, iy, ix):
+    if isinstance(FY, types.NoneType):
+        return lambda kfar, FY, FX, iy, ix: _prefetch(kfar, _octant_index(FX, iy, ix))
+    return lambda kfar, FY, FX, iy, ix: None
 
 
 @njit(cache=True, nogil=True)
@@ -372,8 +430,63 @@ def _offsets4(L, ys, xs, i):
             np.uint64(L - xs[i + 2]), np.uint64(L - xs[i + 3]))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _fetch4(kfar, FY, FX, y, x, y0, y1, y2, y3, x0, x1, x2, x3):
+    """_fetch for the four candidates of a pass of _add_far, at pending row y, column x."""
+    _fetch(kfar, FY, FX, y + y0, x + x0)
+    _fetch(kfar, FY, FX, y + y1, x + x1)
+    _fetch(kfar, FY, FX, y + y2, x + x2)
+    _fetch(kfar, FY, FX, y + y3, x + x3)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _terms4(kfar, FY, FX, psy, psx, pc, q0, q1, ahead, fetch, sums, off, f, z):
+    """The far fields f of four candidates (row and column offsets off, _offsets4) plus the
+    terms of pending failures q0 ... q1 - 1, in order, and with ``sums`` their far kernels
+    alone added to z (their zs); with ``fetch``, asking the caches for the values ``ahead``
+    failures on (_fetch4). ``fetch`` and ``sums`` are constants: each call compiles to a
+    plain loop. For _add_far."""
+    y0, y1, y2, y3, x0, x1, x2, x3 = off
+    f0, f1, f2, f3 = f
+    z0, z1, z2, z3 = z
+    for q in range(q0, q1):
+        if fetch:
+            _fetch4(kfar, FY, FX, psy[q + ahead], psx[q + ahead], y0, y1, y2, y3, x0, x1, x2,
+                    x3)
+        y = psy[q]
+        x = psx[q]
+        c = pc[q]
+        v0 = _kf(kfar, FY, FX, y + y0, x + x0)
+        v1 = _kf(kfar, FY, FX, y + y1, x + x1)
+        v2 = _kf(kfar, FY, FX, y + y2, x + x2)
+        v3 = _kf(kfar, FY, FX, y + y3, x + x3)
+        f0 += c * v0
+        f1 += c * v1
+        f2 += c * v2
+        f3 += c * v3
+        if sums:
+            z0 += v0
+            z1 += v1
+            z2 += v2
+            z3 += v3
+    return (f0, f1, f2, f3), (z0, z1, z2, z3)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _terms1(kfar, FY, FX, psy, psx, pc, q0, q1, ahead, fetch, sums, y, x, f, z):
+    """_terms4 for one candidate (offsets y, x)."""
+    for q in range(q0, q1):
+        if fetch:
+            _fetch(kfar, FY, FX, psy[q + ahead] + y, psx[q + ahead] + x)
+        v = _kf(kfar, FY, FX, psy[q] + y, psx[q] + x)
+        f += pc[q] * v
+        if sums:
+            z += v
+    return f, z
+
+
 @njit(cache=True, nogil=True)
-def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, FX):
+def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, FX, ahead=0):
     """Add to candidates k0 ... k1 - 1 the far fields of pending failures q0 ... q1 - 1, and
     to their zs (for their intact sums, should they fail) the far kernel of those since the
     last flush (q >= zfrom). Each candidate takes the failures in pending order: the same
@@ -381,75 +494,48 @@ def _add_far(cy, cx, far, zs, k0, k1, q0, q1, zfrom, kfar, L, psy, psx, pc, FY, 
     per pass over the failures, so that four sums advance at once.
 
     psy, psx, FY and FX come as unsigned views (_unsigned): every index is then unsigned,
-    and numba leaves out the test for a negative one."""
+    and numba leaves out the test for a negative one. With the octant (FY None) and
+    ``ahead`` > 0 (run_fast: AHEAD above PREFETCH_ABOVE_L, where the table leaves the caches)
+    each pass asks the caches for the values it will read ``ahead`` failures on (_fetch), so
+    that those misses overlap."""
     qz = max(q0, min(q1, zfrom))
+    # failures q < qa ask ahead (none without ``ahead``): each range in two, so that the
+    # passes without it are the plain loops
+    qa = max(q0, q1 - ahead) if ahead > 0 and FY is None else q0
+    q1a = min(qz, qa)
+    q2a = max(qz, qa)
     k = k0
     while k + 4 <= k1:
-        y0, y1, y2, y3, x0, x1, x2, x3 = _offsets4(L, cy, cx, k)
-        f0 = far[k]
-        f1 = far[k + 1]
-        f2 = far[k + 2]
-        f3 = far[k + 3]
-        for q in range(q0, qz):
-            y = psy[q]
-            x = psx[q]
-            c = pc[q]
-            f0 += c * _kf(kfar, FY, FX, y + y0, x + x0)
-            f1 += c * _kf(kfar, FY, FX, y + y1, x + x1)
-            f2 += c * _kf(kfar, FY, FX, y + y2, x + x2)
-            f3 += c * _kf(kfar, FY, FX, y + y3, x + x3)
-        z0 = zs[k]
-        z1 = zs[k + 1]
-        z2 = zs[k + 2]
-        z3 = zs[k + 3]
-        for q in range(qz, q1):
-            y = psy[q]
-            x = psx[q]
-            c = pc[q]
-            v0 = _kf(kfar, FY, FX, y + y0, x + x0)
-            v1 = _kf(kfar, FY, FX, y + y1, x + x1)
-            v2 = _kf(kfar, FY, FX, y + y2, x + x2)
-            v3 = _kf(kfar, FY, FX, y + y3, x + x3)
-            f0 += c * v0
-            f1 += c * v1
-            f2 += c * v2
-            f3 += c * v3
-            z0 += v0
-            z1 += v1
-            z2 += v2
-            z3 += v3
-        far[k] = f0
-        far[k + 1] = f1
-        far[k + 2] = f2
-        far[k + 3] = f3
-        zs[k] = z0
-        zs[k + 1] = z1
-        zs[k + 2] = z2
-        zs[k + 3] = z3
+        off = _offsets4(L, cy, cx, k)
+        f = (far[k], far[k + 1], far[k + 2], far[k + 3])
+        z = (zs[k], zs[k + 1], zs[k + 2], zs[k + 3])
+        f, z = _terms4(kfar, FY, FX, psy, psx, pc, q0, q1a, ahead, True, False, off, f, z)
+        f, z = _terms4(kfar, FY, FX, psy, psx, pc, q1a, qz, ahead, False, False, off, f, z)
+        f, z = _terms4(kfar, FY, FX, psy, psx, pc, qz, q2a, ahead, True, True, off, f, z)
+        f, z = _terms4(kfar, FY, FX, psy, psx, pc, q2a, q1, ahead, False, True, off, f, z)
+        far[k], far[k + 1], far[k + 2], far[k + 3] = f
+        zs[k], zs[k + 1], zs[k + 2], zs[k + 3] = z
         k += 4
     for k in range(k, k1):
         y = np.uint64(L - cy[k])
         x = np.uint64(L - cx[k])
-        f = far[k]
-        z = zs[k]
-        for q in range(q0, qz):
-            f += pc[q] * _kf(kfar, FY, FX, psy[q] + y, psx[q] + x)
-        for q in range(qz, q1):
-            v = _kf(kfar, FY, FX, psy[q] + y, psx[q] + x)
-            f += pc[q] * v
-            z += v
+        f, z = far[k], zs[k]
+        f, z = _terms1(kfar, FY, FX, psy, psx, pc, q0, q1a, ahead, True, False, y, x, f, z)
+        f, z = _terms1(kfar, FY, FX, psy, psx, pc, q1a, qz, ahead, False, False, y, x, f, z)
+        f, z = _terms1(kfar, FY, FX, psy, psx, pc, qz, q2a, ahead, True, True, y, x, f, z)
+        f, z = _terms1(kfar, FY, FX, psy, psx, pc, q2a, q1, ahead, False, True, y, x, f, z)
         far[k] = f
         zs[k] = z
 
 
 @njit(cache=True, nogil=True)
-def _fill_far(cy, cx, far, zs, k0, k1, kfar, L, psy, psx, pc, P, zfrom, FY, FX):
+def _fill_far(cy, cx, far, zs, k0, k1, kfar, L, psy, psx, pc, P, zfrom, FY, FX, ahead):
     """Watch candidates k0 ... k1 - 1 exactly: their pending far field and zs (_add_far)."""
     for k in range(k0, k1):
         far[k] = 0.0
         zs[k] = 0.0
     if P > 0:
-        _add_far(cy, cx, far, zs, k0, k1, 0, P, zfrom, kfar, L, psy, psx, pc, FY, FX)
+        _add_far(cy, cx, far, zs, k0, k1, 0, P, zfrom, kfar, L, psy, psx, pc, FY, FX, ahead)
 
 
 @njit(cache=True, nogil=True)
@@ -469,7 +555,7 @@ def _remove_candidate(i, cand, cy, cx, cm, far, zs, pos, ncand):
 
 @njit(cache=True, nogil=True)
 def _scan_block(b, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand, nbmin, Ub, limit, drive,
-                kfar, psy, psx, pc, P, zfrom, FY, FX):
+                kfar, psy, psx, pc, P, zfrom, FY, FX, ahead):
     """Make a candidate of every intact non-candidate of block b with m_i - Ub <= limit.
 
     With ``drive``, ``limit`` is the best exact value m_i - far_i found so far: the block's
@@ -494,7 +580,8 @@ def _scan_block(b, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand, nbmin, Ub,
             nbmin[b] = np.inf
             return ncand, limit
         _watch(first, L, m, cand, cy, cx, cm, pos, ncand)
-        _fill_far(cy, cx, far, zs, ncand, ncand + 1, kfar, L, psy, psx, pc, P, zfrom, FY, FX)
+        _fill_far(cy, cx, far, zs, ncand, ncand + 1, kfar, L, psy, psx, pc, P, zfrom, FY, FX,
+                  ahead)
         ncand += 1
         limit = min(limit, mfirst - far[ncand - 1])
     # every fiber that could beat the limit: with ``drive`` one at a time, as each may lower
@@ -512,12 +599,12 @@ def _scan_block(b, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand, nbmin, Ub,
                 ncand += 1
                 if drive:
                     _fill_far(cy, cx, far, zs, ncand - 1, ncand, kfar, L, psy, psx, pc, P,
-                              zfrom, FY, FX)
+                              zfrom, FY, FX, ahead)
                     limit = min(limit, mi - far[ncand - 1])
             elif mi < nb:
                 nb = mi
     if not drive:
-        _fill_far(cy, cx, far, zs, k0, ncand, kfar, L, psy, psx, pc, P, zfrom, FY, FX)
+        _fill_far(cy, cx, far, zs, k0, ncand, kfar, L, psy, psx, pc, P, zfrom, FY, FX, ahead)
     nbmin[b] = nb
     return ncand, limit
 
@@ -533,7 +620,7 @@ def _group_open(cmin_C, uc, limit, uf_top):
 
 @njit(cache=True, nogil=True)
 def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand, nbmin, Uf, Uc, cmin,
-                limit, drive, kfar, psy, psx, pc, P, zfrom, FY, FX):
+                limit, drive, kfar, psy, psx, pc, P, zfrom, FY, FX, ahead):
     """Scan every block of group C whose bound could reach ``limit`` (see _scan_block); with
     ``drive``, the block with the smallest bound first. Sets cmin[C] exactly.
     Returns (ncand, limit)."""
@@ -555,7 +642,7 @@ def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand, nbm
         if first >= 0 and nbmin[first] - (Uf[first] + uc) <= limit:
             ncand, limit = _scan_block(first, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand,
                                        nbmin, Uf[first] + uc, limit, True, kfar, psy, psx, pc,
-                                       P, zfrom, FY, FX)
+                                       P, zfrom, FY, FX, ahead)
     low = np.inf
     for by in range(r0, r1):
         for bx in range(c0, c1):
@@ -563,7 +650,7 @@ def _scan_group(C, Gc, k, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand, nbm
             if nbmin[b] - (Uf[b] + uc) <= limit:   # rounded as _scan_block's m_i - Ub
                 ncand, limit = _scan_block(b, G, B, L, m, pos, cand, cy, cx, cm, far, zs, ncand,
                                            nbmin, Uf[b] + uc, limit, drive, kfar, psy, psx,
-                                           pc, P, zfrom, FY, FX)
+                                           pc, P, zfrom, FY, FX, ahead)
             v = nbmin[b] - Uf[b]
             if v < low:
                 low = v
@@ -590,10 +677,11 @@ def _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group):
 
 
 @njit(cache=True)  # the object-mode block takes the GIL itself; run_fast releases it
-def _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin, group, cand,
-           ncand, pos, nbmin, G, B, sums):
+def _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc, cmin, group,
+           cand, ncand, pos, nbmin, G, B, sums):
     with objmode():
-        _flush_py(cgrid, intact, m, zbase, kf_hat, L, P > 0, sums, k_full)
+        _flush_py(cgrid, intact, m, zbase, kf_hat, L, P > 0, sums, k_full,
+                  work if work.size else None)
     for q in range(P):
         cgrid[psite[q]] = 0.0
     Uf[:] = 0.0
@@ -959,7 +1047,7 @@ def _run_uniform(th, L, kmin, check, stop_when_certain):
 @njit(cache=True, nogil=True)
 def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T, pmax,
              far_scale, check, endgame=ENDGAME, fft_model=-1, listed=LISTED,
-             stop_when_certain=False, uniform=True):
+             stop_when_certain=False, uniform=True, ahead=-1):
     """Simulate one realization to global failure by the fast method (see the module doc).
 
     Same returns as :func:`sim.kernels.run_direct`, and a tuple of counters: (flushes,
@@ -977,7 +1065,9 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     the intact sites (the same bits either way: 1 always, a huge value never).
     ``stop_when_certain``: as in :func:`sim.kernels.run_direct`. ``uniform``: a uniform
     kernel (gamma = 0) runs by :func:`_run_uniform`, the same bits in O(N log N); False runs
-    it by the general path (for tests).
+    it by the general path (for tests). ``ahead``: how many pending failures ahead the passes
+    over the octant ask the caches for their values (:func:`_add_far`): -1 by size (AHEAD
+    above L = PREFETCH_ABOVE_L, none below), 0 never; no effect on any value.
     """
     N = L * L
     check_thresholds(th, L)
@@ -1005,6 +1095,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     cx = np.empty(N, dtype=np.int32)
     cm = np.empty(N, dtype=np.float64)    # the candidates' margins: cm[k] = m[cand[k]]
     kfar, FY, FX = far_layout(kfar, L)    # the table flat, and how _kf reads it
+    if ahead < 0:
+        ahead = AHEAD if L > PREFETCH_ABOVE_L else 0
     FYu, FXu, psyu, psxu = _unsigned(FY), _unsigned(FX), _unsigned(psy), _unsigned(psx)
     blk = np.empty(N, dtype=np.int64)
     for y in range(L):
@@ -1030,6 +1122,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     scaled = L > _FFT_LARGE_L if fft_model < 0 else fft_model == 1
     # the sizes above _FFT_LARGE_L flush both maps in one complex transform (_flush_py)
     k_full = full_spectrum(kf_hat, L) if scaled and has_far else np.empty((0, 0))
+    # the complex transform's array, one for the run (_flush_py)
+    work = np.empty((L, L) if k_full.size else (0, 0), dtype=np.complex128)
     zguard = _zguard(far_scale, L, N, scaled)
     work_budget = 8.0 * N * math.log2(N)
 
@@ -1061,7 +1155,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     while n_intact > 0:
         # ---- the drive: the smallest exact margin, among candidates and watched blocks
         if has_far and P >= pmax:
-            _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin, group,
+            _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc, cmin, group,
                    cand, ncand, pos, nbmin, G, B, zstale)
             zstale = False
             uf_top = 0.0
@@ -1085,12 +1179,12 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
         if _group_open(cmin[C0], Uc[C0], best, uf_top):
             ncand, best = _scan_group(C0, Gc, k_group, G, B, L, m, pos, cand, cy, cx, cm, far, zs,
                                       ncand, nbmin, Uf, Uc, cmin, best, True, kfar, psyu,
-                                      psxu, pc, P, zfrom, FYu, FXu)
+                                      psxu, pc, P, zfrom, FYu, FXu, ahead)
         for C in range(GGc):
             if _group_open(cmin[C], Uc[C], best, uf_top):
                 ncand, best = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, cm,
                                           far, zs, ncand, nbmin, Uf, Uc, cmin, best, True,
-                                          kfar, psyu, psxu, pc, P, zfrom, FYu, FXu)
+                                          kfar, psyu, psxu, pc, P, zfrom, FYu, FXu, ahead)
         F += (best - E) * n_intact
         E = best
         stress[n_aval] = F / N
@@ -1128,8 +1222,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                     break
             if has_far and n_intact * endgame <= N:
                 if P > 0 or ncand > 0:      # the endgame has no use for zbase
-                    _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin,
-                           group, cand, ncand, pos, nbmin, G, B, False)
+                    _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc,
+                           cmin, group, cand, ncand, pos, nbmin, G, B, False)
                     zguard = _zguard(far_scale, L, n_intact, scaled)
                     n_flush += 1
                 n_aval, n_broken, max_err = _endgame(
@@ -1140,8 +1234,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             pre = has_far and P + n_fail - zfrom > pmax
             if pre:
                 # too many failures since the intact sums were flushed: flush them first
-                _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin, group,
-                       cand, ncand, pos, nbmin, G, B, zstale)
+                _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc, cmin,
+                       group, cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
                 uf_top = 0.0
                 zguard = _zguard(far_scale, L, n_intact, scaled)
@@ -1257,7 +1351,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 # the step's far fields to every candidate (pc[q] = 0 for a load transferred
                 # exactly, but its kernel still counts in zs: its site is no longer intact)
                 _add_far(cy, cx, far, zs, 0, ncand, P, P + n_fail, P, kfar, L, psyu, psxu, pc,
-                         FYu, FXu)
+                         FYu, FXu, ahead)
             if has_far:          # without a far field nothing is ever pending
                 P += n_fail
             if refresh:
@@ -1265,8 +1359,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 for k in range(ncand):
                     cm[k] = m[cand[k]]
             if big:
-                _flush(cgrid, intact, m, zbase, kf_hat, k_full, L, psite, P, Uf, Uc, cmin, group,
-                       cand, ncand, pos, nbmin, G, B, zstale)
+                _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc, cmin,
+                       group, cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
                 uf_top = 0.0
                 zguard = _zguard(far_scale, L, n_intact, scaled)
@@ -1279,7 +1373,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 if _group_open(cmin[C], Uc[C], E, uf_top):
                     ncand, _ = _scan_group(C, Gc, k_group, G, B, L, m, pos, cand, cy, cx, cm,
                                            far, zs, ncand, nbmin, Uf, Uc, cmin, E, False, kfar,
-                                           psyu, psxu, pc, P, zfrom, FYu, FXu)
+                                           psyu, psxu, pc, P, zfrom, FYu, FXu, ahead)
             n_fail = _collect(cand, ncand, cm, far, E, failing)
             if check:
                 bad, err = _audit(L, N, th, m, E, F, pos, far, Uf, Uc, group, blk, kfar, psy,

@@ -17,7 +17,7 @@ GAMMAS = [0.0, 0.5, 1.0, 1.5, 2.2, 3.0, 9.0, 30.0]
 
 
 def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True, endgame=fast.ENDGAME,
-              fft_model=-1, k_group=None, listed=fast.LISTED, octant_table=None):
+              fft_model=-1, k_group=None, listed=fast.LISTED, octant_table=None, ahead=-1):
     R0, B0, p0 = fast.default_params(L, gamma)
     R = (R0 if R is None else R) if gamma > 0 else 0
     B = B0 if B is None else B
@@ -25,7 +25,7 @@ def _run_fast(th, L, gamma, R=None, B=None, pmax=None, check=True, endgame=fast.
     kmin, kfar, kf_hat, far_scale, ndy, ndx, nw, T = fast.fast_tables(L, gamma, R, B, k_group,
                                                                       octant_table)
     return fast.run_fast(th, L, kernel_table(L, gamma), kfar, kf_hat, kmin, ndy, ndx, nw, R, B,
-                         T, pmax, far_scale, check, endgame, fft_model, listed)
+                         T, pmax, far_scale, check, endgame, fft_model, listed, ahead=ahead)
 
 
 def _assert_same_process(f, d):
@@ -247,17 +247,20 @@ def test_the_octant_gives_the_quarters_results_bit_for_bit(L, gamma):
     """A whole run with the far table as its octant (as above L = OCTANT_ABOVE_L) is the run
     with its folded quarter, bit for bit: every record, every counter and the audit of the
     assertion mode, with flushes every few failures, by both FFT routes (and the same as the
-    direct method's process)."""
+    direct method's process); so is the octant's run that asks the caches ahead for its
+    values (as above L = PREFETCH_ABOVE_L), every few pending failures or one."""
     th = sim.weibull_thresholds(L, 2.0, seed=L + int(gamma))
     R, B, _ = fast.default_params(L, gamma)
     R = min(R, 2)
     for fft_model in (0, 1):
-        out = [_run_fast(th, L, gamma, R=R, pmax=7, fft_model=fft_model, octant_table=o)
-               for o in (False, True)]
-        for a, b in zip(out[0][:5], out[1][:5]):
-            np.testing.assert_array_equal(a, b)
-        assert out[0][5:] == out[1][5:]
-        _assert_audit_clean(out[1])
+        out = [_run_fast(th, L, gamma, R=R, pmax=7, fft_model=fft_model, octant_table=o,
+                         ahead=ahead) for o, ahead in ((False, -1), (True, 0), (True, 1),
+                                                       (True, 3))]
+        for other in out[1:]:
+            for a, b in zip(out[0][:5], other[:5]):
+                np.testing.assert_array_equal(a, b)
+            assert out[0][5:] == other[5:]
+            _assert_audit_clean(other)
         assert out[1][6][0] > 0                                  # it flushed
     _assert_same_process(out[1], run_direct(kernel_table(L, gamma), th, L, False, False))
 
@@ -269,13 +272,14 @@ def test_the_far_fields_of_candidates_four_at_a_time_are_one_at_a_time_bit_for_b
     """_add_far (four candidates per pass) against each candidate's sums taken one failure at
     a time in pending order, for every count of candidates (the remainder path) and with the
     failures since the flush (zfrom) below, inside and above the range added; with the far
-    table in either layout (the reference reads the whole grid)."""
+    table in either layout (the reference reads the whole grid), and asking the caches for
+    the octant's values a few failures ahead or not (``ahead``: no effect on any value)."""
     rng = np.random.default_rng(L)
     R, B, _ = fast.default_params(L, 2.2)
     kfar = fast.fast_tables(L, 2.2, R, B, octant_table=octant_table)[1]
     grid = fast.kfar_grid(kfar, L)
     table, FY, FX = fast.far_layout(kfar, L)
-    P = 40
+    P = 2 * fast.AHEAD + 16
     psy, psx = rng.integers(0, L, P), rng.integers(0, L, P)
     pc = rng.random(P) * 10.0 ** rng.integers(-3, 4, P)
     pc[5] = 0.0                                 # a load transferred exactly
@@ -283,21 +287,47 @@ def test_the_far_fields_of_candidates_four_at_a_time_are_one_at_a_time_bit_for_b
     for n in range(10):
         cy = rng.integers(0, L, n).astype(np.int32)
         cx = rng.integers(0, L, n).astype(np.int32)
-        for q0, q1, zfrom in [(0, P, 0), (0, P, 17), (3, 30, 31), (12, 25, 5), (0, 0, 0)]:
+        for q0, q1, zfrom in [(0, P, 0), (0, P, 17), (3, 30, 31), (12, 25, 5), (0, 0, 0),
+                              (1, P - 1, P // 2)]:
             far0, zs0 = rng.random(n), rng.random(n)
-            far, zs = far0.copy(), zs0.copy()
-            k0 = min(2, n)                      # the slots before k0 are left alone
-            fast._add_far(cy, cx, far, zs, k0, n, q0, q1, zfrom, table, L, *unsigned, pc,
-                          fast._unsigned(FY), fast._unsigned(FX))
-            assert np.array_equal(far[:k0], far0[:k0]) and np.array_equal(zs[:k0], zs0[:k0])
-            for k in range(k0, n):
-                f, z = far0[k], zs0[k]
-                for q in range(q0, q1):
-                    v = grid[(psy[q] - cy[k]) % L, (psx[q] - cx[k]) % L]
-                    f += pc[q] * v
-                    if q >= zfrom:
-                        z += v
-                assert far[k] == f and zs[k] == z
+            for ahead in (0, 1, 7, fast.AHEAD):
+                far, zs = far0.copy(), zs0.copy()
+                k0 = min(2, n)                      # the slots before k0 are left alone
+                fast._add_far(cy, cx, far, zs, k0, n, q0, q1, zfrom, table, L, *unsigned, pc,
+                              fast._unsigned(FY), fast._unsigned(FX), ahead)
+                assert (np.array_equal(far[:k0], far0[:k0])
+                        and np.array_equal(zs[:k0], zs0[:k0]))
+                for k in range(k0, n):
+                    f, z = far0[k], zs0[k]
+                    for q in range(q0, q1):
+                        v = grid[(psy[q] - cy[k]) % L, (psx[q] - cx[k]) % L]
+                        f += pc[q] * v
+                        if q >= zfrom:
+                            z += v
+                    assert far[k] == f and zs[k] == z
+
+
+def test_the_octant_s_passes_ask_the_caches_ahead_and_the_quarter_s_do_not():
+    """_add_far compiled afresh (its cached code keeps no LLVM IR): with the octant (FY None)
+    it emits LLVM's prefetch, the ``ahead`` that the tests above vary; with the folded
+    quarter it emits none, its loops being the plain ones."""
+    L = 17
+    R, B, _ = fast.default_params(L, 2.2)
+    quarter = fast.fast_tables(L, 2.2, R, B, octant_table=False)[1]
+    P, n = 40, 6
+    rng = np.random.default_rng(1)
+    psy, psx = (rng.integers(0, L, P).astype(np.uint64) for _ in range(2))
+    pc = rng.random(P)
+    cy, cx = (rng.integers(0, L, n).astype(np.int32) for _ in range(2))
+    add_far = numba.njit(fast._add_far.py_func)
+    for table, octant in ((quarter, False), (fast.octant(quarter), True)):
+        kfar, FY, FX = fast.far_layout(table, L)
+        far, zs = np.zeros(n), np.zeros(n)
+        add_far(cy, cx, far, zs, 0, n, 0, P, 10, kfar, L, psy, psx, pc, fast._unsigned(FY),
+                fast._unsigned(FX), fast.AHEAD)
+        (ir,) = [text for sig, text in add_far.inspect_llvm().items()
+                 if isinstance(sig[14], numba.types.NoneType) == octant]
+        assert ("llvm.prefetch" in ir) == octant
 
 
 @pytest.mark.parametrize("L", [16, 17])
@@ -404,6 +434,13 @@ def test_one_complex_flush_is_the_two_real_ones(L):
         m, zbase = out["complex", True, True]
         mr, zr = out["real", True, True]
         assert not np.array_equal(zbase, zr)          # the complex route did run
+        work = np.full((L, L), np.nan, dtype=np.complex128)   # run_fast's kept array: what
+        for _ in range(2):                                     # it held before does not count
+            mw, zw = np.zeros(N), np.full(N, -1.0)
+            fast._flush_py(cgrid, intact, mw, zw, kf_hat, L, True, True, k_full, work)
+            np.testing.assert_array_equal(mw, m)
+            np.testing.assert_array_equal(zw, zbase)
+        assert not np.isnan(work).any()                        # and it held the transform
         assert not np.array_equal(zbase, real_pair(imap, k_full))
         assert np.abs(m + exact_far).max() <= 1e-14 * np.abs(exact_far).max()
         assert np.abs(zbase - exact_z).max() <= bound
