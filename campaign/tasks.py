@@ -19,9 +19,11 @@ COST_C2 = 7.4e-10
 # above 513): the single power it had (0.02 s + 4e-8 s x N^1.5) was up to 2.8 times high.
 # At 2049 and 4097 (2026-12-18) the Xeon's figures less what ducc0's FFT gained: at 2049
 # each gamma's time divided by its measured speed-up, the largest (gamma = 1: 180 s / 1.22 =
-# 148 s) rounded up; at 4097 its 491 flushes of 2.2 s made 1.88 times faster, rounded up.
+# 148 s) rounded up; at 4097 its 491 flushes of 2.2 s made 1.88 times faster (1450 s), and
+# since the prefetch of the same day (bench/README.md, a ninth pass) 1.65 times less again,
+# rounded up.
 FAST_SECONDS = ((65, 0.011), (129, 0.055), (257, 0.36), (513, 1.9), (1025, 18.1), (2049, 150.0),
-                (4097, 1450.0))
+                (4097, 900.0))
 # gamma = 0 by the fast method: a uniform kernel, run by its own O(N log N) path (sim.fast.
 # _run_uniform), under 6 % of the time above from L = 513 up (1.3 % at 2049). The slowest of 5
 # seeds, rounded up, by bench/bench_cost.py on the AMD EPYC (bench/README.md, "The cost
