@@ -351,6 +351,9 @@ def gathers(args):
     print()
 
 
+# The peak is the process's own: VmHWM, the high-water mark of its address space, made at its
+# exec. Not ru_maxrss, which Linux carries over an exec from the process that forked it:
+# this benchmark's own peak, gigabytes once it has timed L = 4097.
 _MEM_SCRIPT = """
 import resource, sys
 import sim
@@ -358,7 +361,11 @@ L, gamma, run = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3] == "1"
 th = sim.weibull_thresholds(L, 2.0, seed=1)
 if run:
     sim.simulate(L, gamma, thresholds=th, method="fast")
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+try:
+    with open("/proc/self/status") as fh:
+        print(next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:")))
+except (OSError, StopIteration):
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 

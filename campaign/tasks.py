@@ -19,11 +19,13 @@ COST_C2 = 7.4e-10
 # above 513): the single power it had (0.02 s + 4e-8 s x N^1.5) was up to 2.8 times high.
 # At 2049 and 4097 (2026-12-18) the Xeon's figures less what ducc0's FFT gained: at 2049
 # each gamma's time divided by its measured speed-up, the largest (gamma = 1: 180 s / 1.22 =
-# 148 s) rounded up; at 4097 its 491 flushes of 2.2 s made 1.88 times faster (1450 s), and
-# since the prefetch of the same day (bench/README.md, a ninth pass) 1.65 times less again,
-# rounded up.
+# 148 s) rounded up. At 4097 the figure at 2049 times the x9.6 per doubling measured alone on
+# the AMD EPYC the same day, with the prefetch (2276 s against 237.8 s; bench/README.md,
+# "Alone, one day"), rounded up: the 900 s it was (the Xeon's 1450 s divided by gains
+# measured on the EPYC) was 2.5 times below the EPYC's time, where 1025 and 2049 are 1.5
+# and 1.6 times below it.
 FAST_SECONDS = ((65, 0.011), (129, 0.055), (257, 0.36), (513, 1.9), (1025, 18.1), (2049, 150.0),
-                (4097, 900.0))
+                (4097, 1450.0))
 # gamma = 0 by the fast method: a uniform kernel, run by its own O(N log N) path (sim.fast.
 # _run_uniform), under 6 % of the time above from L = 513 up (1.3 % at 2049). The slowest of 5
 # seeds, rounded up, by bench/bench_cost.py on the AMD EPYC (bench/README.md, "The cost
