@@ -1,5 +1,6 @@
-"""numba's compiled code: the same row bit for bit from fresh processes with empty caches, and
-no stale machine code after a change to a file that other files' kernels call into."""
+"""numba's compiled code: the same row bit for bit from a fresh process with an empty cache as
+from the package's cache, and no stale machine code after a change to a file that other
+files' kernels call into. Each test compiles the kernels once (a minute or more each time)."""
 import json
 import os
 import shutil
@@ -20,16 +21,19 @@ def _fbm_sim(*args, env=None, cwd=None):
     return out
 
 
-def test_fresh_processes_with_empty_caches_agree_bit_for_bit(tmp_path):
-    runs = []
-    for k in range(2):
-        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / f"cache{k}"))
-        runs.append([_fbm_sim("--L", "33", "--gamma", "2.2", "--seed", "5", "--method", m,
-                              env=env) for m in ("direct", "fast")])
-        assert os.listdir(tmp_path / f"cache{k}")              # compiled afresh, into it
-    assert runs[0] == runs[1]
+def test_a_fresh_compilation_agrees_bit_for_bit_with_the_cached_one(tmp_path):
+    """One process compiles every kernel afresh into an empty cache; another takes them from
+    the package's cache, compiled by some earlier process (or compiles them there itself):
+    two compilations, the same rows."""
+    def rows(env=None):
+        return [_fbm_sim("--L", "33", "--gamma", "2.2", "--seed", "5", "--method", m, env=env)
+                for m in ("direct", "fast")]
+
+    fresh = rows(dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache")))
+    assert os.listdir(tmp_path / "cache")                     # compiled afresh, into it
+    assert fresh == rows()
     here = sim.simulate(33, 2.2, seed=5, method="direct")
-    assert runs[0][0]["sigma_c"] == here.sigma_c              # and equal to this process's
+    assert fresh[0]["sigma_c"] == here.sigma_c                # and equal to this process's
 
 
 PROBE = """
@@ -46,9 +50,12 @@ def test_a_change_to_a_callee_reaches_its_callers_compiled_code(tmp_path):
     """kernels._intact_sum_compensated is compiled into fast.py's run_fast, which audits its
     intact sums with it (check=True). Make it wrong by a factor 2 in a copy of sim: the audit
     must see it, although fast.py did not change (numba's own check looks at fast.py alone,
-    and without sim/_cache.py the stale machine code passes the audit)."""
+    and without sim/_cache.py the stale machine code passes the audit). The copy starts with
+    the package's compiled code, as a `git pull` on an editable install does: numba's cache
+    knows a source by its contents, so the copy's is valid for it (where the package's holds
+    no run_fast yet, the first probe compiles it)."""
     pkg = tmp_path / "pkg"
-    shutil.copytree(SIM, pkg / "sim", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(SIM, pkg / "sim", ignore=shutil.ignore_patterns("*.pyc", "*.lock"))
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env["PYTHONPATH"] = str(pkg)
 
@@ -59,7 +66,7 @@ def test_a_change_to_a_callee_reaches_its_callers_compiled_code(tmp_path):
     assert subprocess.run([sys.executable, "-c", "import sim; print(sim.__file__)"], env=env,
                           cwd=tmp_path, capture_output=True, text=True,
                           check=True).stdout.startswith(str(pkg))
-    assert probe() == "ok\n"                       # compiles and fills the copy's cache
+    assert probe() == "ok\n"                       # from the copied cache, or compiled
     assert any(n.startswith("fast.run_fast") for n in os.listdir(pkg / "sim" / "__pycache__"))
     kernels = pkg / "sim" / "kernels.py"
     text = kernels.read_text()
