@@ -351,7 +351,7 @@ def gathers(args):
     print()
 
 
-# The peak is the process's own: VmHWM, the high-water mark of its address space, made at its
+# The peak is the process's own: VmHWM, the high-water mark of its resident set, reset at its
 # exec. Not ru_maxrss, which Linux carries over an exec from the process that forked it:
 # this benchmark's own peak, gigabytes once it has timed L = 4097.
 _MEM_SCRIPT = """

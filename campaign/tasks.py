@@ -21,9 +21,9 @@ COST_C2 = 7.4e-10
 # each gamma's time divided by its measured speed-up, the largest (gamma = 1: 180 s / 1.22 =
 # 148 s) rounded up. At 4097 the figure at 2049 times the x9.6 per doubling measured alone on
 # the AMD EPYC the same day, with the prefetch (2276 s against 237.8 s; bench/README.md,
-# "Alone, one day"), rounded up: the 900 s it was (the Xeon's 1450 s divided by gains
-# measured on the EPYC) was 2.5 times below the EPYC's time, where 1025 and 2049 are 1.5
-# and 1.6 times below it.
+# "Alone, one day"), rounded up: the 900 s it was (the Xeon's 1945 s less the gains of
+# ducc0's FFT and of the prefetch, measured on the EPYC) was 2.5 times below the EPYC's time,
+# where 1025 and 2049 are 1.5 and 1.6 times below it.
 FAST_SECONDS = ((65, 0.011), (129, 0.055), (257, 0.36), (513, 1.9), (1025, 18.1), (2049, 150.0),
                 (4097, 1450.0))
 # gamma = 0 by the fast method: a uniform kernel, run by its own O(N log N) path (sim.fast.

@@ -7,7 +7,7 @@
 # core-hours: a cluster's job (`fbm-campaign plan jobs/large.yaml` says 2.2 of 3.65, since
 # its cost model takes the slowest gamma at each size but 0). L = 4097 is not here: a
 # realization there took 34 minutes at gamma = 2.2 on the EPYC beside another, 38 alone on a
-# slow day, and 3.45 GiB (bench/README.md); by the cost model's 24 minutes a row of 4
+# slow day, and at most 3.45 GiB (bench/README.md); by the cost model's 24 minutes a row of 4
 # realizations at 13 gammas but 0 is about 21 core-hours.
 #
 #   sbatch jobs/slurm.sbatch jobs/large.yaml

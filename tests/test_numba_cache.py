@@ -55,7 +55,15 @@ def test_a_change_to_a_callee_reaches_its_callers_compiled_code(tmp_path):
     knows a source by its contents, so the copy's is valid for it (where the package's holds
     no run_fast yet, the first probe compiles it)."""
     pkg = tmp_path / "pkg"
-    shutil.copytree(SIM, pkg / "sim", ignore=shutil.ignore_patterns("*.pyc", "*.lock"))
+
+    def copy(src, dst):
+        try:
+            shutil.copy2(src, dst)
+        except FileNotFoundError:    # a cache file another process replaced while listed
+            pass
+
+    shutil.copytree(SIM, pkg / "sim", copy_function=copy,
+                    ignore=shutil.ignore_patterns("*.pyc", "*.lock", "*.tmp*"))
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env["PYTHONPATH"] = str(pkg)
 
