@@ -88,10 +88,16 @@ def run_fast(th, L, gamma, module=fast):
                           B, T, pmax, far_scale, False))
 
 
+def _takes(func, name):
+    """Whether ``func`` (a numba dispatcher or a Python function) has a parameter ``name``:
+    what a baseline from fast_at has of today's arguments."""
+    return name in inspect.signature(getattr(func, "py_func", func)).parameters
+
+
 def _call(module, args):
     """module.run_fast(*args), stopping as STOP says where the module can (the keyword given
     or left out the same way every time: numba compiles each apart)."""
-    if "stop_when_certain" in module.run_fast.py_func.__code__.co_varnames:
+    if _takes(module.run_fast, "stop_when_certain"):
         return module.run_fast(*args, stop_when_certain=STOP[0])
     return module.run_fast(*args)
 
@@ -101,8 +107,7 @@ def warm(module=fast):
     kernel's table (numba compiles each apart; the octant serves above L = 1025): a
     baseline from fast_at has no numba cache on disk, and today's after an edit neither."""
     th = sim.weibull_thresholds(9, 2.0, 0)
-    layouts = ((False, True) if "octant_table" in module.fast_tables.__code__.co_varnames
-               else (None,))
+    layouts = (False, True) if _takes(module.fast_tables, "octant_table") else (None,)
     for octant in layouts:
         R, B, pmax = module.default_params(9, 2.2)
         extra = {} if octant is None else {"octant_table": octant}
@@ -279,7 +284,7 @@ def flush_time(args):
         cgrid[rng.choice(np.flatnonzero(intact == 0), pmax, replace=False)] = rng.random(pmax)
         times = {}
         kws = {name: {"work": np.empty((L, L), dtype=np.complex128)}
-               if module and large and "work" in inspect.signature(module._flush_py).parameters
+               if module and large and _takes(module._flush_py, "work")
                else {} for name, module in (("fast", fast), ("base", base))}
         for _ in range(args.repeats):
             for name, module in (("fast", fast), ("base", base)):
