@@ -265,8 +265,8 @@ def flush_time(args):
     """Seconds of one flush (sim.fast._flush_py, both convolutions due, by the route each L
     takes) on a random map with 70 % of the fibers intact and the default pending list's
     loads on broken sites, against the flush of ``--against REV`` on the same maps, the two
-    alternated: the median of ``--repeats`` each. Each is given its transform's array as
-    run_fast gives it, where it takes one (``work``, from 2026-12-18 on)."""
+    alternated: the median of ``--repeats`` each. Each is given its transforms' arrays as
+    run_fast gives them, where it takes them (_flush_arrays)."""
     base = fast_at(args.against) if args.against else None
     extra = f" {args.against} s | vs {args.against} |" if base else ""
     print(f"## one flush, both convolutions due (median of {args.repeats}, alternated)\n")
@@ -283,9 +283,8 @@ def flush_time(args):
         cgrid = np.zeros(N)
         cgrid[rng.choice(np.flatnonzero(intact == 0), pmax, replace=False)] = rng.random(pmax)
         times = {}
-        kws = {name: {"work": np.empty((L, L), dtype=np.complex128)}
-               if module and large and _takes(module._flush_py, "work")
-               else {} for name, module in (("fast", fast), ("base", base))}
+        kws = {name: _flush_arrays(module, L, large)
+               for name, module in (("fast", fast), ("base", base)) if module}
         for _ in range(args.repeats):
             for name, module in (("fast", fast), ("base", base)):
                 if module is None:
@@ -302,6 +301,19 @@ def flush_time(args):
             row += f" {tb:.3f} | {tb / t:.2f} |"
         print(row, flush=True)
     print()
+
+
+def _flush_arrays(module, L, large):
+    """The arrays run_fast keeps for its flush's transforms, as keywords of ``module``'s
+    _flush_py, where it takes them: the complex transform's above L = 1025 (``work``, from
+    2026-12-18 on), the real transforms' spectrum and map up to it (``work`` and ``rbuf``,
+    from 2026-12-18 later on)."""
+    if large and _takes(module._flush_py, "work"):
+        return {"work": np.empty((L, L), dtype=np.complex128)}
+    if not large and _takes(module._flush_py, "rbuf"):
+        return {"work": np.empty((L, L // 2 + 1), dtype=np.complex128),
+                "rbuf": np.empty((L, L))}
+    return {}
 
 
 def gathers(args):

@@ -63,7 +63,8 @@ margin is that close to another or to its threshold. bench/bench_fast.py counts 
 never, in 750 realizations.
 
 The flush runs its FFTs in object mode (``numba.objmode``); the rest is compiled. Up to
-L = 1025 they are scipy's; above it ducc0's (half the time at 2049 and 4097), and the flush's
+L = 1025 they are scipy's (its pocketfft, in arrays kept for the run:
+:func:`convolve_far_into`); above it ducc0's (half the time at 2049 and 4097), and the flush's
 two convolutions (the pending loads, the intact map) run as one complex transform
 (:func:`_flush_py`). The FFT's rounding depends on the scipy and ducc0 builds (a campaign
 file records both versions), so the fast method is reproducible bit for bit on a given
@@ -79,6 +80,11 @@ from llvmlite import ir
 from numba import njit, objmode, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload
+
+try:   # the pocketfft that scipy.fft runs, called with arrays of our own (convolve_far_into)
+    from scipy.fft._pocketfft import pypocketfft as _pocketfft
+except ImportError:   # a scipy without it: scipy.fft's functions, the same transforms
+    _pocketfft = None
 
 from .libm import power
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
@@ -141,7 +147,8 @@ ENDGAME = 64
 LISTED = 4
 
 
-def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=None):
+def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=None,
+              rbuf=None):
     """Apply every pending far field (cgrid) to the margins (``margins``); rebuild the far
     intact sums (``sums``).
 
@@ -168,8 +175,11 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=No
 
     ``work``, an L x L complex array or None, holds the complex transform: run_fast passes
     one for the whole run, as a fresh array of that size costs page faults and zeroed pages
-    every flush (3 % of a flush at L = 2049, a quarter at 4097: bench/README.md). Its
-    contents in and out do not matter.
+    every flush (3 % of a flush at L = 2049, a quarter at 4097: bench/README.md). Up to
+    _FFT_LARGE_L, ``work`` (L x (L // 2 + 1) complex) and ``rbuf`` (L x L real), or None,
+    hold the real transforms' spectrum and the map convolved (convolve_far_into): the same
+    bits, with no array allocated (a flush 1.4 times faster at L = 1025, a run 1.14 times).
+    Their contents in and out do not matter.
     """
     large = bool(k_full.size)
     if margins and sums and large:
@@ -184,6 +194,14 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=No
             ducc0.fft.c2c(z, axes=(0, 1), forward=False, inorm=2, out=z, nthreads=1)
             _unpack(z, 1.0 / s, m, zbase)
             return
+    if not large and work is not None and rbuf is not None and _pocketfft is not None:
+        if margins:
+            convolve_far_into(cgrid.reshape(L, L), kf_hat, L, work, rbuf)
+            m -= rbuf.reshape(L * L)                                         # broken: +inf
+        if sums:
+            np.copyto(rbuf, intact.reshape(L, L))
+            convolve_far_into(rbuf, kf_hat, L, work, zbase.reshape(L, L))
+        return
     if margins:
         m -= convolve_far(cgrid.reshape(L, L), kf_hat, L, large).reshape(L * L)  # broken: +inf
     if sums:
@@ -203,6 +221,23 @@ def convolve_far(a, kf_hat, L, large):
     a_hat = scipy.fft.rfft2(a, workers=1)
     a_hat *= kf_hat
     return scipy.fft.irfft2(a_hat, s=(L, L), workers=1)
+
+
+def convolve_far_into(a, kf_hat, L, spec, out):
+    """convolve_far(a, kf_hat, L, False) into ``out`` (L x L, not overlapping ``a``), the very
+    same bits, its spectrum in ``spec`` (L x (L // 2 + 1) complex): no array is allocated.
+
+    scipy's rfft2 and irfft2 are the pocketfft calls below with a fresh output each, and
+    irfft2 copies the spectrum once more inside: a transform along the rows into a fresh
+    array, then along the columns, scaled by 1 / L^2 (rounded from a long double). Here the
+    first runs in place, the second unscaled into ``out``, and the scaling follows as the
+    same one product per value (tests/test_fast.py checks the bits against scipy's).
+    """
+    _pocketfft.r2c(a, (0, 1), True, 0, spec, 1)
+    np.multiply(spec, kf_hat, out=spec)
+    _pocketfft.c2c(spec, (0,), False, 0, spec, 1)
+    _pocketfft.c2r(spec, (1,), L, False, 0, out, 1)
+    np.multiply(out, float(np.longdouble(1) / np.longdouble(L * L)), out=out)
 
 
 @njit(cache=True, nogil=True)
@@ -677,11 +712,11 @@ def _refresh_all_blocks(G, B, L, m, pos, nbmin, Uf, cmin, group):
 
 
 @njit(cache=True)  # the object-mode block takes the GIL itself; run_fast releases it
-def _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc, cmin, group,
-           cand, ncand, pos, nbmin, G, B, sums):
+def _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, rbuf, L, psite, P, Uf, Uc, cmin,
+           group, cand, ncand, pos, nbmin, G, B, sums):
     with objmode():
         _flush_py(cgrid, intact, m, zbase, kf_hat, L, P > 0, sums, k_full,
-                  work if work.size else None)
+                  work if work.size else None, rbuf if rbuf.size else None)
     for q in range(P):
         cgrid[psite[q]] = 0.0
     Uf[:] = 0.0
@@ -1122,8 +1157,11 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     scaled = L > _FFT_LARGE_L if fft_model < 0 else fft_model == 1
     # the sizes above _FFT_LARGE_L flush both maps in one complex transform (_flush_py)
     k_full = full_spectrum(kf_hat, L) if scaled and has_far else np.empty((0, 0))
-    # the complex transform's array, one for the run (_flush_py)
-    work = np.empty((L, L) if k_full.size else (0, 0), dtype=np.complex128)
+    # the arrays of the flush's transforms, one each for the run (_flush_py): the complex
+    # transform's above _FFT_LARGE_L, the real ones' spectrum and map up to it
+    shape = (L, L) if k_full.size else (L, L // 2 + 1) if has_far else (0, 0)
+    work = np.empty(shape, dtype=np.complex128)
+    rbuf = np.empty((L, L) if has_far and not k_full.size else (0, 0), dtype=np.float64)
     zguard = _zguard(far_scale, L, N, scaled)
     work_budget = 8.0 * N * math.log2(N)
 
@@ -1155,8 +1193,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     while n_intact > 0:
         # ---- the drive: the smallest exact margin, among candidates and watched blocks
         if has_far and P >= pmax:
-            _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc, cmin, group,
-                   cand, ncand, pos, nbmin, G, B, zstale)
+            _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, rbuf, L, psite, P, Uf, Uc,
+                   cmin, group, cand, ncand, pos, nbmin, G, B, zstale)
             zstale = False
             uf_top = 0.0
             zguard = _zguard(far_scale, L, n_intact, scaled)
@@ -1222,8 +1260,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                     break
             if has_far and n_intact * endgame <= N:
                 if P > 0 or ncand > 0:      # the endgame has no use for zbase
-                    _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc,
-                           cmin, group, cand, ncand, pos, nbmin, G, B, False)
+                    _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, rbuf, L, psite, P,
+                           Uf, Uc, cmin, group, cand, ncand, pos, nbmin, G, B, False)
                     zguard = _zguard(far_scale, L, n_intact, scaled)
                     n_flush += 1
                 n_aval, n_broken, max_err = _endgame(
@@ -1234,8 +1272,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
             pre = has_far and P + n_fail - zfrom > pmax
             if pre:
                 # too many failures since the intact sums were flushed: flush them first
-                _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc, cmin,
-                       group, cand, ncand, pos, nbmin, G, B, zstale)
+                _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, rbuf, L, psite, P, Uf,
+                       Uc, cmin, group, cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
                 uf_top = 0.0
                 zguard = _zguard(far_scale, L, n_intact, scaled)
@@ -1359,8 +1397,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 for k in range(ncand):
                     cm[k] = m[cand[k]]
             if big:
-                _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, L, psite, P, Uf, Uc, cmin,
-                       group, cand, ncand, pos, nbmin, G, B, zstale)
+                _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, rbuf, L, psite, P, Uf,
+                       Uc, cmin, group, cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
                 uf_top = 0.0
                 zguard = _zguard(far_scale, L, n_intact, scaled)

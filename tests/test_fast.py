@@ -460,6 +460,57 @@ def test_one_complex_flush_is_the_two_real_ones(L):
         np.testing.assert_array_equal(zbase, real_pair(intact.astype(np.float64), kf))
 
 
+@pytest.mark.parametrize("L", list(range(2, 18)) + [32, 64, 65, 97, 128, 129, 2801])
+def test_the_real_convolution_into_kept_arrays_is_scipys(L):
+    """convolve_far_into, the flush's real convolution up to L = 1025 without an array of its
+    own, gives the very bits of scipy's rfft2 and irfft2 (convolve_far): odd and even sizes,
+    prime ones (pocketfft's Bluestein path), and 2801, the one size up to 5000 whose 1 / L^2
+    rounds otherwise in double than from a long double, as pocketfft rounds it."""
+    rng = np.random.default_rng(L)
+    h = L // 2 + 1
+    kf_hat = rng.standard_normal((L, h)) + 1j * rng.standard_normal((L, h))
+    a = rng.random((L, L))
+    spec = np.full((L, h), np.nan, dtype=np.complex128)      # what they held does not count
+    out = np.full((L, L), np.nan)
+    fast.convolve_far_into(a, kf_hat, L, spec, out)
+    np.testing.assert_array_equal(out, fast.convolve_far(a, kf_hat, L, False))
+    np.testing.assert_array_equal(out, scipy.fft.irfft2(scipy.fft.rfft2(a, workers=1) * kf_hat,
+                                                        s=(L, L), workers=1))
+
+
+@pytest.mark.parametrize("L", [17, 32, 65])
+def test_the_small_sizes_flush_in_kept_arrays(L, monkeypatch):
+    """Up to L = 1025 the flush runs its real transforms in run_fast's kept arrays (the
+    spectrum's and the map's): the same margins and intact sums, bit for bit, as with arrays
+    of their own, and as scipy.fft's functions give them (a scipy without the pocketfft
+    module that convolve_far_into calls), whichever of the two convolutions is due."""
+    N = L * L
+    rng = np.random.default_rng(L)
+    kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, 2.2, 2, 3)
+    none = np.empty((0, 0))
+    intact = (rng.random(N) > 0.4).astype(np.uint8)
+    cgrid = np.where(intact == 0, rng.random(N), 0.0)
+    m0 = np.where(intact == 1, rng.random(N), np.inf)
+    for margins, sums in ((True, True), (True, False), (False, True)):
+        m, zbase = m0.copy(), np.full(N, -1.0)
+        fast._flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, none)
+        assert margins == (not np.array_equal(m, m0)) and sums == (zbase[0] != -1.0)
+        for _ in range(2):                                   # what they held does not count
+            work = np.full((L, L // 2 + 1), np.nan, dtype=np.complex128)
+            rbuf = np.full((L, L), np.nan)
+            mk, zk = m0.copy(), np.full(N, -1.0)
+            fast._flush_py(cgrid, intact, mk, zk, kf_hat, L, margins, sums, none, work, rbuf)
+            np.testing.assert_array_equal(mk, m)
+            np.testing.assert_array_equal(zk, zbase)
+            assert not np.isnan(work).any() and not np.isnan(rbuf).any()   # they were used
+        with monkeypatch.context() as patch:
+            patch.setattr(fast, "_pocketfft", None)
+            ms, zs = m0.copy(), np.full(N, -1.0)
+            fast._flush_py(cgrid, intact, ms, zs, kf_hat, L, margins, sums, none, work, rbuf)
+            np.testing.assert_array_equal(ms, m)
+            np.testing.assert_array_equal(zs, zbase)
+
+
 def test_the_large_sizes_flush_by_one_complex_transform():
     """fft_model=1 (the sizes above L = 1025) takes the complex route in run_fast: where
     neither bound recomputes a sum exactly, the route is all that differs from fft_model=0,
