@@ -175,10 +175,11 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=No
 
     ``work``, an L x L complex array or None, holds the complex transform: run_fast passes
     one for the whole run, as a fresh array of that size costs page faults and zeroed pages
-    every flush (3 % of a flush at L = 2049, a quarter at 4097: bench/README.md). Up to
-    _FFT_LARGE_L, ``work`` (L x (L // 2 + 1) complex) and ``rbuf`` (L x L real), or None,
-    hold the real transforms' spectrum and the map convolved (convolve_far_into): the same
-    bits, with no array allocated (a flush 1.4 times faster at L = 1025, a run 1.14 times).
+    every flush (3 % of a flush at L = 2049, a quarter at 4097: bench/README.md). Without
+    ``k_full`` (up to _FFT_LARGE_L, or fft_model=0 at any size), ``work`` (L x (L // 2 + 1)
+    complex) and ``rbuf`` (L x L real), or None, hold the real transforms' spectrum and the
+    map convolved (convolve_far_into): the same bits, with no array allocated (a flush 1.4
+    times faster at L = 1025, a run 1.14 times).
     Their contents in and out do not matter.
     """
     large = bool(k_full.size)
@@ -228,11 +229,13 @@ def convolve_far_into(a, kf_hat, L, spec, out):
     same bits, its spectrum in ``spec`` (L x (L // 2 + 1) complex): no array is allocated.
 
     scipy's rfft2 and irfft2 are the pocketfft calls below with a fresh output each, and
-    irfft2 copies the spectrum once more inside: a transform along the rows into a fresh
-    array, then along the columns, scaled by 1 / L^2 (rounded from a long double). Here the
+    irfft2 copies the spectrum once more inside: a transform down the columns (axis 0) into a
+    fresh array, then along the rows, scaled by 1 / L^2 (rounded from a long double). Here the
     first runs in place, the second unscaled into ``out``, and the scaling follows as the
     same one product per value (tests/test_fast.py checks the bits against scipy's).
+    pocketfft checks the dtype of an output, not its shape: so do the asserts.
     """
+    assert spec.shape == (L, L // 2 + 1) and out.shape == (L, L) == a.shape
     _pocketfft.r2c(a, (0, 1), True, 0, spec, 1)
     np.multiply(spec, kf_hat, out=spec)
     _pocketfft.c2c(spec, (0,), False, 0, spec, 1)
@@ -1158,7 +1161,8 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     # the sizes above _FFT_LARGE_L flush both maps in one complex transform (_flush_py)
     k_full = full_spectrum(kf_hat, L) if scaled and has_far else np.empty((0, 0))
     # the arrays of the flush's transforms, one each for the run (_flush_py): the complex
-    # transform's above _FFT_LARGE_L, the real ones' spectrum and map up to it
+    # transform's with Kfar's whole spectrum (above _FFT_LARGE_L), else the real ones'
+    # spectrum and map
     shape = (L, L) if k_full.size else (L, L // 2 + 1) if has_far else (0, 0)
     work = np.empty(shape, dtype=np.complex128)
     rbuf = np.empty((L, L) if has_far and not k_full.size else (0, 0), dtype=np.float64)

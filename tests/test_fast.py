@@ -460,12 +460,13 @@ def test_one_complex_flush_is_the_two_real_ones(L):
         np.testing.assert_array_equal(zbase, real_pair(intact.astype(np.float64), kf))
 
 
-@pytest.mark.parametrize("L", list(range(2, 18)) + [32, 64, 65, 97, 128, 129, 2801])
+@pytest.mark.parametrize("L", list(range(2, 18)) + [32, 64, 65, 97, 128, 129, 191, 257, 2801])
 def test_the_real_convolution_into_kept_arrays_is_scipys(L):
     """convolve_far_into, the flush's real convolution up to L = 1025 without an array of its
     own, gives the very bits of scipy's rfft2 and irfft2 (convolve_far): odd and even sizes,
-    prime ones (pocketfft's Bluestein path), and 2801, the one size up to 5000 whose 1 / L^2
-    rounds otherwise in double than from a long double, as pocketfft rounds it."""
+    primes (191, 257 and 2801 take pocketfft's Bluestein path, by its cost rule), and 2801,
+    the one size up to 5000 whose 1 / L^2 rounds otherwise in double than from a long
+    double, as pocketfft rounds it."""
     rng = np.random.default_rng(L)
     h = L // 2 + 1
     kf_hat = rng.standard_normal((L, h)) + 1j * rng.standard_normal((L, h))
@@ -509,6 +510,32 @@ def test_the_small_sizes_flush_in_kept_arrays(L, monkeypatch):
             fast._flush_py(cgrid, intact, ms, zs, kf_hat, L, margins, sums, none, work, rbuf)
             np.testing.assert_array_equal(ms, m)
             np.testing.assert_array_equal(zs, zbase)
+
+
+def test_run_fast_gives_the_flush_its_kept_arrays(monkeypatch):
+    """run_fast keeps the real transforms' arrays for the run: without Kfar's whole spectrum
+    (fft_model=0, the route up to L = 1025) every convolution of every flush runs in them,
+    none by a fresh array (convolve_far); with it (fft_model=1) none runs in them."""
+    calls = {"into": 0, "fresh": 0}
+    into, fresh = fast.convolve_far_into, fast.convolve_far
+
+    def counted_into(*args):
+        calls["into"] += 1
+        return into(*args)
+
+    def counted_fresh(*args):
+        calls["fresh"] += 1
+        return fresh(*args)
+
+    monkeypatch.setattr(fast, "convolve_far_into", counted_into)
+    monkeypatch.setattr(fast, "convolve_far", counted_fresh)
+    L = 33
+    th = sim.weibull_thresholds(L, 2.0, seed=5)
+    two = _run_fast(th, L, 2.2, R=2, B=3, pmax=7, fft_model=0, check=False)
+    assert calls["into"] >= two[6][0] > 0 and calls["fresh"] == 0
+    calls["into"] = 0
+    one = _run_fast(th, L, 2.2, R=2, B=3, pmax=7, fft_model=1, check=False)
+    assert one[6][0] > 0 and calls["into"] == 0
 
 
 def test_the_large_sizes_flush_by_one_complex_transform():
