@@ -565,9 +565,10 @@ def test_the_scaled_guard_follows_the_intact_fraction():
 
 
 @pytest.mark.parametrize("gamma", [0.0, 1.0, 2.2, 3.0, 9.0])
-@pytest.mark.parametrize("L", [33, 67])
+@pytest.mark.parametrize("L", [33, 89])
 def test_same_as_direct_default_parameters(L, gamma):
-    # L = 67 is prime: the FFT of the flush takes pocketfft's Bluestein path.
+    # L = 89 is prime: the flush's complex transforms (down the columns) take pocketfft's
+    # Bluestein path, by its cost rule (at 67, here before, no transform did).
     for seed in range(2):
         th = sim.weibull_thresholds(L, 2.0, seed=seed)
         d = run_direct(kernel_table(L, gamma), th, L, False, False)
