@@ -204,12 +204,12 @@ def speed(args):
 
 def fft_error(args):
     """The flush's error against exact sums at random sites of random maps, by the route the
-    fast method takes at each L (sim.fast._flush_py: scipy's two real transforms up to
-    L = 1025, ducc0's one complex one above): for the intact sums, max |FFT - exact| /
-    far_scale (the constants behind the guard of the intact sums, _FFT_REL_ERR and
-    _FFT_REL_ERR_LARGE); for the margins, the pending far field's error against its largest
-    value at the sites, by this route and by the same library's two real transforms (the
-    fallback above L = 1025) side by side."""
+    fast method takes at each L (sim.fast._flush_py: two real transforms up to L = 1025,
+    one complex one above, all ducc0's since 2026-12-18, scipy's pocketfft up to 1025
+    before): for the intact sums, max |FFT - exact| / far_scale (the constants behind the
+    guard of the intact sums, _FFT_REL_ERR); for the margins, the
+    pending far field's error against its largest value at the sites, by this route and by
+    two real transforms (the fallback above L = 1025) side by side."""
     print("## FFT error: the flush against exact sums at random sites of random maps (f "
           "intact: 0.9, 0.5, 0.05, 0.005; pending loads U(0, 1) on 7208 broken sites, or on "
           "all of them if fewer)\n")
@@ -234,7 +234,7 @@ def fft_error(args):
                 m, zbase = np.zeros(N), np.zeros(N)
                 fast._flush_py(cgrid, intact, m, zbase, kf_hat, L, True, True, k_full)
                 out = [(-m.reshape(L, L), zbase.reshape(L, L)),   # the route, and its real pair
-                       tuple(fast.convolve_far(v.reshape(L, L), kf_hat, L, large)
+                       tuple(fast.convolve_far(v.reshape(L, L), kf_hat, L)
                              for v in (cgrid, intact.astype(np.float64)))]
                 f = intact.mean()
                 ex_m, got_m, got_real = [], [], []
@@ -251,9 +251,8 @@ def fft_error(args):
                 top = max(np.abs(ex_m))
                 merr.append(max(np.abs(np.subtract(got_m, ex_m))) / top)
                 merr_real.append(max(np.abs(np.subtract(got_real, ex_m))) / top)
-            bound = (f"{fast._FFT_REL_ERR_LARGE:.0e} sqrt(f)" if large
-                     else f"{fast._FFT_REL_ERR:.0e}")
-            print(f"| {L} | {'ducc0, one complex' if large else 'scipy, two real'} | {gamma:g} | "
+            bound = f"{fast._FFT_REL_ERR:.0e} sqrt(f)"
+            print(f"| {L} | {'ducc0, one complex' if large else 'ducc0, two real'} | {gamma:g} | "
                   f"{len(errs)} | {max(errs):.2e} | {np.median(errs):.2e} | "
                   f"{max(scaled):.2e} | {max(scaled_real):.2e} | {bound} | {max(merr):.1e} | "
                   f"{max(merr_real):.1e} |",

@@ -40,8 +40,8 @@ def versions() -> dict:
         "python_version": platform.python_version(),
         "numpy_version": np.__version__,
         "numba_version": numba.__version__,
-        "scipy_version": scipy.__version__,      # the fast method's FFTs up to L = 1025
-        "ducc0_version": ducc0.__version__,      # and above it (Kfar's spectrum: scipy's)
+        "scipy_version": scipy.__version__,      # the fast method's Kfar spectrum
+        "ducc0_version": ducc0.__version__,      # and its flushes' FFTs
         "h5py_version": h5py.__version__,
         "hdf5_version": h5py.version.hdf5_version,
         "h5py_mpi": bool(h5py.get_config().mpi),

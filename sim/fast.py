@@ -62,14 +62,15 @@ maps; the loads differ only in rounding (the order of additions, and the FFT's e
 margin is that close to another or to its threshold. bench/bench_fast.py counts how often:
 never, in 750 realizations.
 
-The flush runs its FFTs in object mode (``numba.objmode``); the rest is compiled. Up to
-L = 1025 they are scipy's (its pocketfft, in arrays kept for the run:
-:func:`convolve_far_into`); above it ducc0's (half the time at 2049 and 4097), and the flush's
-two convolutions (the pending loads, the intact map) run as one complex transform
-(:func:`_flush_py`). The FFT's rounding depends on the scipy and ducc0 builds (a campaign
-file records both versions), so the fast method is reproducible bit for bit on a given
-installation, not across them (the direct method is, on any machine with the same C math
-library: :mod:`sim.libm`).
+The flush runs its FFTs in object mode (``numba.objmode``); the rest is compiled. They are
+ducc0's: up to L = 1025 two real transforms in arrays kept for the run (:func:`convolve_far`;
+1.5 to 1.9 times faster than scipy's pocketfft, which served there before 2026-12-18), above
+it the flush's two convolutions (the pending loads, the intact map) as one complex transform
+(:func:`_flush_py`; half scipy's time at 2049 and 4097). Kfar's spectrum is scipy's rfft2.
+The FFT's rounding depends on the ducc0 and scipy builds (a campaign file records both
+versions), so the fast method is reproducible bit for bit on a given installation, not
+across them (the direct method is, on any machine with the same C math library:
+:mod:`sim.libm`).
 """
 import math
 
@@ -80,11 +81,6 @@ from llvmlite import ir
 from numba import njit, objmode, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload
-
-try:   # the pocketfft that scipy.fft runs, called with arrays of our own (convolve_far_into)
-    from scipy.fft._pocketfft import pypocketfft as _pocketfft
-except ImportError:   # a scipy without it: scipy.fft's functions, the same transforms
-    _pocketfft = None
 
 from .libm import power
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
@@ -97,29 +93,22 @@ AUTO_MIN_L = 65
 # A pending far field is bounded with the block-to-block table inflated by this much, so the
 # bound holds against the rounding of the two sums (each ~1e-16 per term).
 _BOUND_SLACK = 1e-9
-# Error of the FFT circular convolution against its largest possible output, far_scale
-# (measured at most 5.7e-16 on random intact maps at L = 257 and 1025, gamma 1 to 3, and
-# 7.8e-16 at 1025 in bench_fast.py --fft-error; taken as 1e-15). Where it could cost a
-# failing fiber's intact sum more than Z_REL_TARGET relative, the sum is recomputed exactly.
-# With 100 sites per gamma (25 a map) and a correctly rounded reference, bench_fast.py
-# --fft-error has since found 1.11e-15 at 1025 (gamma = 4): a sum just above the guard may
-# miss Z_REL_TARGET by up to some 10 %. The constant stands, since a larger one changes
-# results at L <= 1025.
-#
-# Above L = 1025 (2049 = 3 x 683 and 4097 = 17 x 241 take pocketfft's Bluestein path) the
-# error is larger, up to 1.5e-15, and the bound follows the intact fraction f of the map
-# convolved: by Parseval, with |Kfar^| <= far_scale, the error's root mean square over the
-# sites is about eps sqrt(f) far_scale or less (measured: the largest error falls like f on
-# random maps, and stays under 1.6e-15 sqrt(f) far_scale for f from 0.005 to 0.9 at L = 2049
-# and 4097; so it does with the pending loads in the same complex transform, as _flush_py has
-# it there: 1.58e-15 against 1.63e-15 by two real ones at the same 600 sites). The bound
-# taken there is 3e-15 sqrt(f) far_scale. ducc0's transforms, which serve there since
-# 2026-12-18, measured at most 1.43e-15 sqrt(f) far_scale (one complex transform) and
-# 1.48e-15 (two real ones) at 2049 and 4097. A constant bound would recompute exactly most
-# intact sums of the last avalanche, which are small: 222,549 of them at L = 2049, gamma = 2.2,
-# with 1e-14.
-_FFT_REL_ERR = 1e-15
-_FFT_REL_ERR_LARGE = 3e-15
+# Error of the FFT circular convolution against its largest possible output, far_scale:
+# where it could cost a failing fiber's intact sum more than Z_REL_TARGET relative, the sum
+# is recomputed exactly. The bound follows the intact fraction f of the map convolved: by
+# Parseval, with |Kfar^| <= far_scale, the error's root mean square over the sites is about
+# eps sqrt(f) far_scale or less. Measured (bench_fast.py --fft-error, correctly rounded
+# exact sums at random sites of random maps, f from 0.005 to 0.9): the largest error stays
+# under 1.6e-15 sqrt(f) far_scale at L = 2049 and 4097 (Bluestein's path: 2049 = 3 x 683,
+# 4097 = 17 x 241), also with the pending loads in the same complex transform, as _flush_py
+# has it there; by ducc0's transforms, which serve there since 2026-12-18, at most 1.43e-15
+# (one complex) and 1.48e-15 (two real ones); by ducc0's two real ones at L = 257, 513 and
+# 1025 at most 1.11e-15 (bench/README.md, an eleventh pass). The bound taken is 3e-15
+# sqrt(f) far_scale at every size. (Up to L = 1025 a constant 1e-15 far_scale served until
+# 2026-12-18, which pocketfft's transforms, then ducc0's, were measured to exceed by up to
+# 11 %; a constant bound large enough would recompute exactly most intact sums of the last
+# avalanche, which are small: 222,549 of them at L = 2049, gamma = 2.2, with 1e-14.)
+_FFT_REL_ERR = 3e-15
 _FFT_LARGE_L = 1025
 Z_REL_TARGET = 1e-12
 # Above this size the far kernel's table is kept as an octant (:func:`octant`), half the
@@ -170,16 +159,17 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=No
     load far above the others (a failure with few intact fibers near it, at large gamma)
     would swamp the intact sums instead, by up to 90 times at L = 257: where the largest
     scaled load exceeds half the intact map's norm (sqrt of the intact count), the two run
-    as two real transforms. Without ``k_full`` (L <= _FFT_LARGE_L) they are scipy's real
-    transforms, as every result there was made with.
+    as two real transforms. Without ``k_full`` (L <= _FFT_LARGE_L) they are two real
+    transforms (ducc0's too since 2026-12-18: 1.5 to 1.9 times faster than scipy's pocketfft
+    at L = 257 to 1025, bench/README.md, an eleventh pass).
 
     ``work``, an L x L complex array or None, holds the complex transform: run_fast passes
     one for the whole run, as a fresh array of that size costs page faults and zeroed pages
     every flush (3 % of a flush at L = 2049, a quarter at 4097: bench/README.md). Without
     ``k_full`` (up to _FFT_LARGE_L, or fft_model=0 at any size), ``work`` (L x (L // 2 + 1)
     complex) and ``rbuf`` (L x L real), or None, hold the real transforms' spectrum and the
-    map convolved (convolve_far_into): the same bits, with no array allocated (a flush 1.4
-    times faster at L = 1025, a run 1.14 times).
+    map convolved (convolve_far): the same bits, with no array allocated (a flush 1.4 times
+    faster at L = 1025, a run 1.14 times, in the tenth pass).
     Their contents in and out do not matter.
     """
     large = bool(k_full.size)
@@ -195,52 +185,31 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=No
             ducc0.fft.c2c(z, axes=(0, 1), forward=False, inorm=2, out=z, nthreads=1)
             _unpack(z, 1.0 / s, m, zbase)
             return
-    if not large and work is not None and rbuf is not None and _pocketfft is not None:
+    if large or work is None or rbuf is None:   # arrays of their own (ducc0's)
         if margins:
-            convolve_far_into(cgrid.reshape(L, L), kf_hat, L, work, rbuf)
-            m -= rbuf.reshape(L * L)                                         # broken: +inf
+            m -= convolve_far(cgrid.reshape(L, L), kf_hat, L).reshape(L * L)   # broken: +inf
         if sums:
-            np.copyto(rbuf, intact.reshape(L, L))
-            convolve_far_into(rbuf, kf_hat, L, work, zbase.reshape(L, L))
+            zbase[:] = convolve_far(intact.reshape(L, L).astype(np.float64), kf_hat,
+                                    L).reshape(L * L)
         return
     if margins:
-        m -= convolve_far(cgrid.reshape(L, L), kf_hat, L, large).reshape(L * L)  # broken: +inf
+        convolve_far(cgrid.reshape(L, L), kf_hat, L, work, rbuf)
+        m -= rbuf.reshape(L * L)                                             # broken: +inf
     if sums:
-        zbase[:] = convolve_far(intact.reshape(L, L).astype(np.float64), kf_hat, L,
-                                large).reshape(L * L)
+        np.copyto(rbuf, intact.reshape(L, L))
+        convolve_far(rbuf, kf_hat, L, work, zbase.reshape(L, L))
 
 
-def convolve_far(a, kf_hat, L, large):
+def convolve_far(a, kf_hat, L, spec=None, out=None):
     """The circular convolution of the real L x L map ``a`` with Kfar (``kf_hat``: its half
-    spectrum) by one real FFT and its inverse: ducc0's where ``large`` (the sizes above
-    _FFT_LARGE_L), scipy's otherwise."""
-    if large:
-        a_hat = ducc0.fft.r2c(a, axes=(0, 1), forward=True, nthreads=1)
-        a_hat *= kf_hat
-        return ducc0.fft.c2r(a_hat, axes=(0, 1), forward=False, lastsize=L, inorm=2,
-                             nthreads=1, allow_overwriting_input=True)
-    a_hat = scipy.fft.rfft2(a, workers=1)
-    a_hat *= kf_hat
-    return scipy.fft.irfft2(a_hat, s=(L, L), workers=1)
-
-
-def convolve_far_into(a, kf_hat, L, spec, out):
-    """convolve_far(a, kf_hat, L, False) into ``out`` (L x L, not overlapping ``a``), the very
-    same bits, its spectrum in ``spec`` (L x (L // 2 + 1) complex): no array is allocated.
-
-    scipy's rfft2 and irfft2 are the pocketfft calls below with a fresh output each, and
-    irfft2 copies the spectrum once more inside: a transform down the columns (axis 0) into a
-    fresh array, then along the rows, scaled by 1 / L^2 (rounded from a long double). Here the
-    first runs in place, the second unscaled into ``out``, and the scaling follows as the
-    same one product per value (tests/test_fast.py checks the bits against scipy's).
-    pocketfft checks the dtype of an output, not its shape: so do the asserts.
-    """
-    assert spec.shape == (L, L // 2 + 1) and out.shape == (L, L) == a.shape
-    _pocketfft.r2c(a, (0, 1), True, 0, spec, 1)
+    spectrum) by ducc0's real FFT and its inverse; returns ``out``. Given ``spec``
+    (L x (L // 2 + 1) complex) and ``out`` (L x L real, not overlapping ``a``), the transforms
+    run in them and allocate nothing, with the same bits as in arrays of their own (ducc0
+    checks both shapes)."""
+    spec = ducc0.fft.r2c(a, axes=(0, 1), forward=True, out=spec, nthreads=1)
     np.multiply(spec, kf_hat, out=spec)
-    _pocketfft.c2c(spec, (0,), False, 0, spec, 1)
-    _pocketfft.c2r(spec, (1,), L, False, 0, out, 1)
-    np.multiply(out, float(np.longdouble(1) / np.longdouble(L * L)), out=out)
+    return ducc0.fft.c2r(spec, axes=(0, 1), forward=False, lastsize=L, inorm=2, out=out,
+                         nthreads=1, allow_overwriting_input=True)
 
 
 @njit(cache=True, nogil=True)
@@ -286,13 +255,11 @@ def full_spectrum(kf_hat, L):
 
 
 @njit(cache=True, nogil=True)
-def _zguard(far_scale, L, n_intact, scaled):
+def _zguard(far_scale, L, n_intact):
     """Below this an intact sum is recomputed exactly: where the FFT's error (of the intact
     map with n_intact fibers, convolved at the last flush) could exceed Z_REL_TARGET of it.
-    ``scaled``: the bound of the sizes above _FFT_LARGE_L, which follows sqrt(n_intact / N)."""
-    if not scaled:
-        return far_scale * _FFT_REL_ERR / Z_REL_TARGET
-    return far_scale * _FFT_REL_ERR_LARGE * math.sqrt(n_intact / (L * L)) / Z_REL_TARGET
+    The bound follows sqrt(n_intact / N) (_FFT_REL_ERR)."""
+    return far_scale * _FFT_REL_ERR * math.sqrt(n_intact / (L * L)) / Z_REL_TARGET
 
 
 @njit(cache=True, nogil=True)
@@ -1095,10 +1062,9 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     :func:`sim.kernels.run_direct`: the catastrophic avalanche is certain to break them).
 
     ``check`` also audits, after every drive and step, every deferred fiber exactly
-    (O(N * pending)): for tests. ``fft_model`` picks the flush's FFT and the bound of its
-    error behind the exact fallback of the intact sums: -1 by size (that of the large sizes
-    above L = 1025), 0 two real transforms and the constant bound, 1 one complex transform
-    and the scaled bound (so that tests run it on small lattices). ``listed``:
+    (O(N * pending)): for tests. ``fft_model`` picks the flush's FFT: -1 by size (one
+    complex transform above L = 1025), 0 two real transforms, 1 one complex transform (so
+    that tests run it on small lattices). ``listed``:
     from how few intact fibers on (N / listed) the exact sums and transfers run over a list of
     the intact sites (the same bits either way: 1 always, a huge value never).
     ``stop_when_certain``: as in :func:`sim.kernels.run_direct`. ``uniform``: a uniform
@@ -1157,16 +1123,16 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
     loads = np.empty(N, dtype=np.float64)
     order, sizes, lifetimes, stress, start = new_records(N)
     nn = near_w.shape[0]
-    scaled = L > _FFT_LARGE_L if fft_model < 0 else fft_model == 1
+    one_complex = L > _FFT_LARGE_L if fft_model < 0 else fft_model == 1
     # the sizes above _FFT_LARGE_L flush both maps in one complex transform (_flush_py)
-    k_full = full_spectrum(kf_hat, L) if scaled and has_far else np.empty((0, 0))
+    k_full = full_spectrum(kf_hat, L) if one_complex and has_far else np.empty((0, 0))
     # the arrays of the flush's transforms, one each for the run (_flush_py): the complex
     # transform's with Kfar's whole spectrum (above _FFT_LARGE_L), else the real ones'
     # spectrum and map
     shape = (L, L) if k_full.size else (L, L // 2 + 1) if has_far else (0, 0)
     work = np.empty(shape, dtype=np.complex128)
     rbuf = np.empty((L, L) if has_far and not k_full.size else (0, 0), dtype=np.float64)
-    zguard = _zguard(far_scale, L, N, scaled)
+    zguard = _zguard(far_scale, L, N)
     work_budget = 8.0 * N * math.log2(N)
 
     E = 0.0          # uniform load per intact fiber: the drive plus every Kmin share
@@ -1201,7 +1167,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                    cmin, group, cand, ncand, pos, nbmin, G, B, zstale)
             zstale = False
             uf_top = 0.0
-            zguard = _zguard(far_scale, L, n_intact, scaled)
+            zguard = _zguard(far_scale, L, n_intact)
             n_flush += 1
             P = 0
             zfrom = 0
@@ -1266,7 +1232,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                 if P > 0 or ncand > 0:      # the endgame has no use for zbase
                     _flush(cgrid, intact, m, zbase, kf_hat, k_full, work, rbuf, L, psite, P,
                            Uf, Uc, cmin, group, cand, ncand, pos, nbmin, G, B, False)
-                    zguard = _zguard(far_scale, L, n_intact, scaled)
+                    zguard = _zguard(far_scale, L, n_intact)
                     n_flush += 1
                 n_aval, n_broken, max_err = _endgame(
                     ktab, th, m, intact, L, E, F, failing, loads, n_fail, n_broken, order,
@@ -1280,7 +1246,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                        Uc, cmin, group, cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
                 uf_top = 0.0
-                zguard = _zguard(far_scale, L, n_intact, scaled)
+                zguard = _zguard(far_scale, L, n_intact)
                 n_flush += 1
                 P = 0
                 ncand = 0
@@ -1405,7 +1371,7 @@ def run_fast(th, L, ktab, kfar, kf_hat, kmin, near_dy, near_dx, near_w, R, B, T,
                        Uc, cmin, group, cand, ncand, pos, nbmin, G, B, zstale)
                 zstale = False
                 uf_top = 0.0
-                zguard = _zguard(far_scale, L, n_intact, scaled)
+                zguard = _zguard(far_scale, L, n_intact)
                 n_flush += 1
                 P = 0
                 zfrom = 0

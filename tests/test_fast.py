@@ -5,7 +5,6 @@ import ducc0
 import numba
 import numpy as np
 import pytest
-import scipy.fft
 
 import reference
 import sim
@@ -117,24 +116,21 @@ def test_the_bound_tables_hold_for_every_pair_of_sites(L, B, k_group, gamma):
 @pytest.mark.parametrize("gamma", [1.0, 2.2, 9.0, 30.0])
 @pytest.mark.parametrize("L", [11, 33])
 def test_the_bound_of_large_lattices_on_small_ones(L, gamma):
-    """Above L = 1025 the FFT's error bound follows the intact fraction of the last flush,
-    so the exact fallback of the intact sums comes later in the run: run that bound here,
-    with flushes every few failures, against the direct method and the audit (every intact
-    sum to 1e-12 of its compensated exact value)."""
+    """The FFT's error bound follows the intact fraction of the last flush, so the exact
+    fallback of the intact sums comes late in the run: run it here with flushes every few
+    failures, by both routes of the flush (above L = 1025 one complex transform), against
+    the direct method and the audit (every intact sum to 1e-12 of its compensated exact
+    value)."""
     for seed in range(3):
         th = sim.weibull_thresholds(L, 2.0, seed=7 * L + seed)
         d = run_direct(kernel_table(L, gamma), th, L, False, False)
-        f = _run_fast(th, L, gamma, R=2, B=3, pmax=7, fft_model=1)
-        _assert_same_process(f, d)
-        _assert_audit_clean(f)
-        assert f[6][0] > 0                   # flushes happened
-    # the guard is lower with the scaled bound: it never recomputes more intact sums exactly
-    th = sim.weibull_thresholds(L, 2.0, seed=1)
-    scaled = _run_fast(th, L, gamma, R=2, B=3, pmax=7, fft_model=1)
-    constant = _run_fast(th, L, gamma, R=2, B=3, pmax=7, fft_model=0)
-    assert scaled[6][1] <= constant[6][1]
-    if L == 33 and gamma >= 9:
-        assert scaled[6][1] > 0              # and the exact fallback runs under it
+        for model in (0, 1):
+            f = _run_fast(th, L, gamma, R=2, B=3, pmax=7, fft_model=model)
+            _assert_same_process(f, d)
+            _assert_audit_clean(f)
+            assert f[6][0] > 0                   # flushes happened
+            if L == 33 and gamma >= 9:
+                assert f[6][1] > 0               # and the exact fallback ran
 
 
 def test_a_group_opens_whenever_one_of_its_blocks_would():
@@ -379,12 +375,12 @@ def test_the_listed_path_changes_no_bit(L, gamma):
 @pytest.mark.parametrize("L", [17, 32, 33])
 def test_one_complex_flush_is_the_two_real_ones(L):
     """The large sizes' flush (given Kfar's whole spectrum: one complex transform of the
-    pending loads and the intact map, by ducc0) against the two real ones (scipy's, as at
+    pending loads and the intact map, by ducc0) against the two real ones (as at
     L <= 1025): the same convolutions to the FFT's rounding, whatever the loads' scale. Where
     only one of the two is due, the loads are all zero, or one load stands far above the
-    others (its rounding would swamp the intact sums), each route gives the very bits of its
-    own library's real convolution (convolve_far), and those of both libraries agree with
-    the exact sums within the guard's bound."""
+    others (its rounding would swamp the intact sums), each route gives the very bits of the
+    real convolution (convolve_far, ducc0's), and both agree with the exact sums within the
+    guard's bound."""
     N = L * L
     rng = np.random.default_rng(L)
     kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, 2.2, 2, 3)
@@ -398,21 +394,19 @@ def test_one_complex_flush_is_the_two_real_ones(L):
     def exact(v):                                        # the sums at every site, rounded once
         return np.array([math.fsum(row * v) for row in dense])
 
-    def real_pair(v, kf):                                # the route's own real convolution
-        return fast.convolve_far(v.reshape(L, L), kf_hat, L, kf.size > 0).reshape(N)
+    def real_pair(v, kf):                                # the real convolution, either route
+        return fast.convolve_far(v.reshape(L, L), kf_hat, L).reshape(N)
 
-    probe = rng.random((L, L))                           # the large sizes' library is ducc0's
+    probe = rng.random((L, L))                           # the real convolution is ducc0's
     probe_hat = ducc0.fft.r2c(probe, axes=(0, 1), forward=True, nthreads=1) * kf_hat
-    np.testing.assert_array_equal(fast.convolve_far(probe, kf_hat, L, True), ducc0.fft.c2r(
+    np.testing.assert_array_equal(fast.convolve_far(probe, kf_hat, L), ducc0.fft.c2r(
         probe_hat, axes=(0, 1), forward=False, lastsize=L, inorm=2, nthreads=1))
-    np.testing.assert_array_equal(fast.convolve_far(probe, kf_hat, L, False), scipy.fft.irfft2(
-        scipy.fft.rfft2(probe, workers=1) * kf_hat, s=(L, L), workers=1))
 
     for scale in (1e-9, 1.0, 1e6):
         intact = (rng.random(N) > 0.4).astype(np.uint8)
         imap = intact.astype(np.float64)
         cgrid = np.where(intact == 0, scale * rng.random(N), 0.0)
-        bound = fast._FFT_REL_ERR_LARGE * math.sqrt(intact.mean()) * far_scale
+        bound = fast._FFT_REL_ERR * math.sqrt(intact.mean()) * far_scale
         exact_far = exact(cgrid)
         exact_z = exact(imap)
         out = {}
@@ -460,31 +454,34 @@ def test_one_complex_flush_is_the_two_real_ones(L):
         np.testing.assert_array_equal(zbase, real_pair(intact.astype(np.float64), kf))
 
 
-@pytest.mark.parametrize("L", list(range(2, 18)) + [32, 64, 65, 97, 128, 129, 191, 257, 2801])
-def test_the_real_convolution_into_kept_arrays_is_scipys(L):
-    """convolve_far_into, the flush's real convolution up to L = 1025 without an array of its
-    own, gives the very bits of scipy's rfft2 and irfft2 (convolve_far): odd and even sizes,
-    primes (191, 257 and 2801 take pocketfft's Bluestein path, by its cost rule), and 2801,
-    the one size up to 5000 whose 1 / L^2 rounds otherwise in double than from a long
-    double, as pocketfft rounds it."""
+@pytest.mark.parametrize("L", list(range(2, 18)) + [32, 64, 65, 89, 97, 128, 129, 191, 257])
+def test_the_real_convolution_in_kept_arrays_is_the_fresh_one(L):
+    """convolve_far given the flush's kept arrays (its spectrum's and its map's) gives the
+    very bits it gives in arrays of its own, whatever they held: odd and even sizes, and
+    primes (89, 97, 191 and 257 among them). A wrong shape is refused, not written past."""
     rng = np.random.default_rng(L)
     h = L // 2 + 1
     kf_hat = rng.standard_normal((L, h)) + 1j * rng.standard_normal((L, h))
     a = rng.random((L, L))
-    spec = np.full((L, h), np.nan, dtype=np.complex128)      # what they held does not count
-    out = np.full((L, L), np.nan)
-    fast.convolve_far_into(a, kf_hat, L, spec, out)
-    np.testing.assert_array_equal(out, fast.convolve_far(a, kf_hat, L, False))
-    np.testing.assert_array_equal(out, scipy.fft.irfft2(scipy.fft.rfft2(a, workers=1) * kf_hat,
-                                                        s=(L, L), workers=1))
+    a0 = a.copy()
+    fresh = fast.convolve_far(a, kf_hat, L)
+    for fill in (np.nan, 0.0):
+        spec = np.full((L, h), fill, dtype=np.complex128)
+        out = np.full((L, L), fill)
+        assert fast.convolve_far(a, kf_hat, L, spec, out) is out
+        np.testing.assert_array_equal(out, fresh)
+        np.testing.assert_array_equal(a, a0)                 # the map is left as it was
+    with pytest.raises(Exception, match="mismatch"):
+        fast.convolve_far(a, kf_hat, L, np.empty((L, h + 1), dtype=np.complex128), out)
+    with pytest.raises(Exception, match="mismatch"):
+        fast.convolve_far(a, kf_hat, L, spec, np.empty((L + 1, L)))
 
 
 @pytest.mark.parametrize("L", [17, 32, 65])
-def test_the_small_sizes_flush_in_kept_arrays(L, monkeypatch):
+def test_the_small_sizes_flush_in_kept_arrays(L):
     """Up to L = 1025 the flush runs its real transforms in run_fast's kept arrays (the
     spectrum's and the map's): the same margins and intact sums, bit for bit, as with arrays
-    of their own, and as scipy.fft's functions give them (a scipy without the pocketfft
-    module that convolve_far_into calls), whichever of the two convolutions is due."""
+    of their own, whichever of the two convolutions is due."""
     N = L * L
     rng = np.random.default_rng(L)
     kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, 2.2, 2, 3)
@@ -504,43 +501,32 @@ def test_the_small_sizes_flush_in_kept_arrays(L, monkeypatch):
             np.testing.assert_array_equal(mk, m)
             np.testing.assert_array_equal(zk, zbase)
             assert not np.isnan(work).any() and not np.isnan(rbuf).any()   # they were used
-        with monkeypatch.context() as patch:
-            patch.setattr(fast, "_pocketfft", None)
-            ms, zs = m0.copy(), np.full(N, -1.0)
-            fast._flush_py(cgrid, intact, ms, zs, kf_hat, L, margins, sums, none, work, rbuf)
-            np.testing.assert_array_equal(ms, m)
-            np.testing.assert_array_equal(zs, zbase)
 
 
 def test_run_fast_gives_the_flush_its_kept_arrays(monkeypatch):
     """run_fast keeps the real transforms' arrays for the run: without Kfar's whole spectrum
     (fft_model=0, the route up to L = 1025) every convolution of every flush runs in them,
-    none by a fresh array (convolve_far); with it (fft_model=1) none runs in them."""
-    calls = {"into": 0, "fresh": 0}
-    into, fresh = fast.convolve_far_into, fast.convolve_far
+    none in arrays of its own; with it (fft_model=1) none runs in them."""
+    calls = {"kept": 0, "fresh": 0}
+    convolve = fast.convolve_far
 
-    def counted_into(*args):
-        calls["into"] += 1
-        return into(*args)
+    def counted(a, kf_hat, L, spec=None, out=None):
+        calls["fresh" if spec is None or out is None else "kept"] += 1
+        return convolve(a, kf_hat, L, spec, out)
 
-    def counted_fresh(*args):
-        calls["fresh"] += 1
-        return fresh(*args)
-
-    monkeypatch.setattr(fast, "convolve_far_into", counted_into)
-    monkeypatch.setattr(fast, "convolve_far", counted_fresh)
+    monkeypatch.setattr(fast, "convolve_far", counted)
     L = 33
     th = sim.weibull_thresholds(L, 2.0, seed=5)
     two = _run_fast(th, L, 2.2, R=2, B=3, pmax=7, fft_model=0, check=False)
-    assert calls["into"] >= two[6][0] > 0 and calls["fresh"] == 0
-    calls["into"] = 0
+    assert calls["kept"] >= two[6][0] > 0 and calls["fresh"] == 0
+    calls["kept"] = 0
     one = _run_fast(th, L, 2.2, R=2, B=3, pmax=7, fft_model=1, check=False)
-    assert one[6][0] > 0 and calls["into"] == 0
+    assert one[6][0] > 0 and calls["kept"] == 0
 
 
 def test_the_large_sizes_flush_by_one_complex_transform():
     """fft_model=1 (the sizes above L = 1025) takes the complex route in run_fast: where
-    neither bound recomputes a sum exactly, the route is all that differs from fft_model=0,
+    no intact sum is recomputed exactly, the route is all that differs from fft_model=0,
     and it shows in the last bits of the stresses, not in the process."""
     L, gamma = 33, 2.2
     th = sim.weibull_thresholds(L, 2.0, seed=5)
@@ -555,13 +541,12 @@ def test_the_large_sizes_flush_by_one_complex_transform():
         np.testing.assert_array_equal(a, b)
 
 
-def test_the_scaled_guard_follows_the_intact_fraction():
+def test_the_guard_follows_the_intact_fraction():
     g = fast._zguard
-    assert g(10.0, 33, 33 * 33, False) == pytest.approx(10.0 * fast._FFT_REL_ERR / 1e-12)
-    assert g(10.0, 33, 33 * 33, True) == pytest.approx(10.0 * fast._FFT_REL_ERR_LARGE / 1e-12)
-    assert g(10.0, 33, 33 * 33 // 4, True) == pytest.approx(g(10.0, 33, 33 * 33, True) / 2,
-                                                           rel=1e-3)
-    assert g(10.0, 33, 0, True) == 0.0
+    assert fast._FFT_REL_ERR == 3e-15
+    assert g(10.0, 33, 33 * 33) == pytest.approx(10.0 * 3e-15 / 1e-12)
+    assert g(10.0, 33, 33 * 33 // 4) == pytest.approx(g(10.0, 33, 33 * 33) / 2, rel=1e-3)
+    assert g(10.0, 33, 0) == 0.0
 
 
 @pytest.mark.parametrize("gamma", [0.0, 1.0, 2.2, 3.0, 9.0])

@@ -10,9 +10,9 @@ say so in the changelog of docs/FORMAT.md ("Changes that alter results").
 The direct method is pinned to the bit on x86-64 machines with FMA and the same glibc (its
 thresholds and kernel come from the C library's log1p and pow on every CPU, sim/libm.py; until
 docs/FORMAT.md's change of 2026-12-17 numpy's, which took Intel's SVML on CPUs with AVX-512 and
-gave the values these replace there). The fast method's FFT rounding depends on the scipy
-build, so its sigma_c is pinned to 1e-12 relative, its avalanche sequence (count, m2, broken
-map) exactly.
+gave the values these replace there). The fast method's FFT rounding depends on the ducc0
+and scipy builds, so its sigma_c is pinned to 1e-12 relative, its avalanche sequence (count,
+m2, broken map) exactly.
 """
 import hashlib
 
