@@ -49,6 +49,7 @@ import tempfile
 import time
 
 import numpy as np
+import scipy.fft
 import scipy.stats
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -206,16 +207,18 @@ def fft_error(args):
     """The flush's error against exact sums at random sites of random maps, by the route the
     fast method takes at each L (sim.fast._flush_py: two real transforms up to L = 1025,
     one complex one above, all ducc0's since 2026-12-18, scipy's pocketfft up to 1025
-    before): for the intact sums, max |FFT - exact| / far_scale (the constants behind the
-    guard of the intact sums, _FFT_REL_ERR); for the margins, the
-    pending far field's error against its largest value at the sites, by this route and by
-    two real transforms (the fallback above L = 1025) side by side."""
+    before): for the intact sums, max |FFT - exact| / far_scale (the constant behind the
+    guard of the intact sums, _FFT_REL_ERR), at the sites and at every site (against the
+    same convolution by FFTs in long double); for the margins, the pending far field's error
+    against its largest value, at the sites by this route and by two real transforms (the
+    fallback above L = 1025) side by side, and at every site."""
     print("## FFT error: the flush against exact sums at random sites of random maps (f "
           "intact: 0.9, 0.5, 0.05, 0.005; pending loads U(0, 1) on 7208 broken sites, or on "
           "all of them if fewer)\n")
     print("| L | route | gamma | sites | sums: largest | median | largest / sqrt(f) | "
-          "by two real | bound used | margins: largest | by two real |")
-    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "by two real | all sites: largest / sqrt(f) | bound used | margins: largest | "
+          "by two real | all sites | long double against fsum |")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     rng = np.random.default_rng(2)
     for L in args.fft_error:
         N = L * L
@@ -224,7 +227,16 @@ def fft_error(args):
             kmin, kfar, kf_hat, far_scale, *_ = fast.fast_tables(L, gamma, 8, 64)
             k_full = fast.full_spectrum(kf_hat, L) if large else np.empty((0, 0))
             grid = fast.kfar_grid(kfar, L)
+            # every site's exact sums, by FFTs in long double (scipy's pocketfft: a rounding
+            # some 2000 times finer), checked against the correctly rounded ones sampled
+            long_hat = scipy.fft.rfft2(grid.astype(np.longdouble), workers=1)
+
+            def long_conv(v):
+                v_hat = scipy.fft.rfft2(v.reshape(L, L).astype(np.longdouble), workers=1)
+                return scipy.fft.irfft2(v_hat * long_hat, s=(L, L), workers=1)
+
             errs, scaled, scaled_real, merr, merr_real = [], [], [], [], []
+            all_z, all_m, ref_dev = [], [], []
             for broken in (0.1, 0.5, 0.95, 0.995):
                 intact = (rng.random(N) > broken).astype(np.uint8)
                 cgrid = np.zeros(N)
@@ -237,11 +249,14 @@ def fft_error(args):
                        tuple(fast.convolve_far(v.reshape(L, L), kf_hat, L)
                              for v in (cgrid, intact.astype(np.float64)))]
                 f = intact.mean()
+                ref_z, ref_m = long_conv(intact), long_conv(cgrid)
+                all_z.append(float(np.abs(out[0][1] - ref_z).max()) / far_scale / np.sqrt(f))
                 ex_m, got_m, got_real = [], [], []
                 for _ in range(args.fft_sites):
                     y, x = rng.integers(0, L, 2)
                     g = np.roll(grid, (y, x), (0, 1))
                     exact = math.fsum(g.reshape(N)[intact == 1])   # correctly rounded
+                    ref_dev.append(abs(float(ref_z[y, x]) - exact) / far_scale)
                     errs.append(abs(out[0][1][y, x] - exact) / far_scale)
                     scaled.append(errs[-1] / np.sqrt(f))
                     scaled_real.append(abs(out[1][1][y, x] - exact) / far_scale / np.sqrt(f))
@@ -249,13 +264,15 @@ def fft_error(args):
                     got_m.append(out[0][0][y, x])
                     got_real.append(out[1][0][y, x])
                 top = max(np.abs(ex_m))
+                all_m.append(float(np.abs(out[0][0] - ref_m).max() / np.abs(ref_m).max()))
                 merr.append(max(np.abs(np.subtract(got_m, ex_m))) / top)
                 merr_real.append(max(np.abs(np.subtract(got_real, ex_m))) / top)
             bound = f"{fast._FFT_REL_ERR:.0e} sqrt(f)"
             print(f"| {L} | {'ducc0, one complex' if large else 'ducc0, two real'} | {gamma:g} | "
                   f"{len(errs)} | {max(errs):.2e} | {np.median(errs):.2e} | "
-                  f"{max(scaled):.2e} | {max(scaled_real):.2e} | {bound} | {max(merr):.1e} | "
-                  f"{max(merr_real):.1e} |",
+                  f"{max(scaled):.2e} | {max(scaled_real):.2e} | {max(all_z):.2e} | {bound} | "
+                  f"{max(merr):.1e} | {max(merr_real):.1e} | {max(all_m):.1e} | "
+                  f"{max(ref_dev):.0e} |",
                   flush=True)
     print()
 

@@ -58,13 +58,14 @@ exact O(N) sums and transfers run).
 
 Given the same thresholds, the process is the direct method's: same avalanches, same broken
 maps; the loads differ only in rounding (the order of additions, and the FFT's error of about
-1e-15 of the pending loads, under 1e-14 above L = 1025), so a decision could flip only where a
+2e-15 of the pending loads, up to 2e-14 above L = 1025), so a decision could flip only where a
 margin is that close to another or to its threshold. bench/bench_fast.py counts how often:
 never, in 750 realizations.
 
 The flush runs its FFTs in object mode (``numba.objmode``); the rest is compiled. They are
 ducc0's: up to L = 1025 two real transforms in arrays kept for the run (:func:`convolve_far`;
-1.5 to 1.9 times faster than scipy's pocketfft, which served there before 2026-12-18), above
+1.6 to 1.9 times faster than scipy's pocketfft from L = 129 on, which served there before
+2026-12-18; a flush inside a run at 1025 about 1.3 times), above
 it the flush's two convolutions (the pending loads, the intact map) as one complex transform
 (:func:`_flush_py`; half scipy's time at 2049 and 4097). Kfar's spectrum is scipy's rfft2.
 The FFT's rounding depends on the ducc0 and scipy builds (a campaign file records both
@@ -97,17 +98,19 @@ _BOUND_SLACK = 1e-9
 # where it could cost a failing fiber's intact sum more than Z_REL_TARGET relative, the sum
 # is recomputed exactly. The bound follows the intact fraction f of the map convolved: by
 # Parseval, with |Kfar^| <= far_scale, the error's root mean square over the sites is about
-# eps sqrt(f) far_scale or less. Measured (bench_fast.py --fft-error, correctly rounded
-# exact sums at random sites of random maps, f from 0.005 to 0.9): the largest error stays
-# under 1.6e-15 sqrt(f) far_scale at L = 2049 and 4097 (Bluestein's path: 2049 = 3 x 683,
-# 4097 = 17 x 241), also with the pending loads in the same complex transform, as _flush_py
-# has it there; by ducc0's transforms, which serve there since 2026-12-18, at most 1.43e-15
-# (one complex) and 1.48e-15 (two real ones); by ducc0's two real ones at L = 257, 513 and
-# 1025 at most 1.11e-15 (bench/README.md, an eleventh pass). The bound taken is 3e-15
-# sqrt(f) far_scale at every size. (Up to L = 1025 a constant 1e-15 far_scale served until
-# 2026-12-18, which pocketfft's transforms, then ducc0's, were measured to exceed by up to
-# 11 %; a constant bound large enough would recompute exactly most intact sums of the last
-# avalanche, which are small: 222,549 of them at L = 2049, gamma = 2.2, with 1e-14.)
+# eps sqrt(f) far_scale or less. Measured by bench_fast.py --fft-error on random maps, f from
+# 0.005 to 0.9, against correctly rounded sums at sampled sites and, since 2026-12-18, at
+# every site against the same convolution by FFTs in long double (bench/README.md, an
+# eleventh pass). By ducc0's transforms, which serve at every size since then, the largest
+# error over every site was 1.81e-15 sqrt(f) far_scale at L = 257, 1.40e-15 at 513 and
+# 2.04e-15 at 1025 (two real transforms), 2.60e-15 at 2049 (one complex transform; 2049 =
+# 3 x 683 and 4097 = 17 x 241 take Bluestein's path); at sampled sites alone about half
+# that. The bound taken is 3e-15 sqrt(f) far_scale at every size, above the largest measured
+# by 1.15 times at 2049 and 1.5 times up to 1025. (Up to L = 1025 a constant 1e-15
+# far_scale served until 2026-12-18, which the transforms were measured to exceed, by
+# 1.16e-15 far_scale at sampled sites at 1025; a constant bound large enough would recompute
+# exactly most intact sums of the last avalanche, which are small: 222,549 of them at
+# L = 2049, gamma = 2.2, with 1e-14.)
 _FFT_REL_ERR = 3e-15
 _FFT_LARGE_L = 1025
 Z_REL_TARGET = 1e-12
@@ -155,13 +158,14 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=No
     scaled by a power of two (exactly) so that theirs is about an eighth of the intact count
     (0.09 to 0.18 of it). The intact sums then keep about the error of their own real
     transform, which their guard's bound rests on, and the pending far field's grows 1.4 to 6
-    times, to under 1e-14 of its largest value (bench_fast.py --fft-error measures both). One
+    times, to under 1e-14 of its largest value at sampled sites, 1.6e-14 at every site of the
+    maps measured at 2049 (bench_fast.py --fft-error measures both). One
     load far above the others (a failure with few intact fibers near it, at large gamma)
     would swamp the intact sums instead, by up to 90 times at L = 257: where the largest
     scaled load exceeds half the intact map's norm (sqrt of the intact count), the two run
     as two real transforms. Without ``k_full`` (L <= _FFT_LARGE_L) they are two real
-    transforms (ducc0's too since 2026-12-18: 1.5 to 1.9 times faster than scipy's pocketfft
-    at L = 257 to 1025, bench/README.md, an eleventh pass).
+    transforms (ducc0's too since 2026-12-18: 1.6 to 1.9 times faster than scipy's pocketfft
+    at L = 129 to 1025, bench/README.md, an eleventh pass).
 
     ``work``, an L x L complex array or None, holds the complex transform: run_fast passes
     one for the whole run, as a fresh array of that size costs page faults and zeroed pages

@@ -115,7 +115,7 @@ def test_the_bound_tables_hold_for_every_pair_of_sites(L, B, k_group, gamma):
 
 @pytest.mark.parametrize("gamma", [1.0, 2.2, 9.0, 30.0])
 @pytest.mark.parametrize("L", [11, 33])
-def test_the_bound_of_large_lattices_on_small_ones(L, gamma):
+def test_the_guard_on_small_lattices_by_both_routes(L, gamma):
     """The FFT's error bound follows the intact fraction of the last flush, so the exact
     fallback of the intact sums comes late in the run: run it here with flushes every few
     failures, by both routes of the flush (above L = 1025 one complex transform), against
@@ -394,7 +394,7 @@ def test_one_complex_flush_is_the_two_real_ones(L):
     def exact(v):                                        # the sums at every site, rounded once
         return np.array([math.fsum(row * v) for row in dense])
 
-    def real_pair(v, kf):                                # the real convolution, either route
+    def real_pair(v):                                    # the real convolution, either route
         return fast.convolve_far(v.reshape(L, L), kf_hat, L).reshape(N)
 
     probe = rng.random((L, L))                           # the real convolution is ducc0's
@@ -415,15 +415,15 @@ def test_one_complex_flush_is_the_two_real_ones(L):
                 m, zbase = np.zeros(N), np.full(N, -1.0)
                 fast._flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, kf)
                 out[route, margins, sums] = m, zbase
-            # one due: that convolution alone, by the route's library, the very same bits
+            # one due: that convolution alone, by convolve_far, the very same bits
             m, zbase = out[route, True, False]
-            np.testing.assert_array_equal(m, -real_pair(cgrid, kf))
+            np.testing.assert_array_equal(m, -real_pair(cgrid))
             np.testing.assert_array_equal(zbase, np.full(N, -1.0))
             m, zbase = out[route, False, True]
             np.testing.assert_array_equal(m, np.zeros(N))
-            np.testing.assert_array_equal(zbase, real_pair(imap, kf))
+            np.testing.assert_array_equal(zbase, real_pair(imap))
             assert np.abs(zbase - exact_z).max() <= bound
-            assert np.abs(real_pair(cgrid, kf) - exact_far).max() <= (
+            assert np.abs(real_pair(cgrid) - exact_far).max() <= (
                 1e-14 * np.abs(exact_far).max())
         m, zbase = out["complex", True, True]
         mr, zr = out["real", True, True]
@@ -435,7 +435,7 @@ def test_one_complex_flush_is_the_two_real_ones(L):
             np.testing.assert_array_equal(mw, m)
             np.testing.assert_array_equal(zw, zbase)
         assert not np.isnan(work).any()                        # and it held the transform
-        assert not np.array_equal(zbase, real_pair(imap, k_full))
+        assert not np.array_equal(zbase, real_pair(imap))
         assert np.abs(m + exact_far).max() <= 1e-14 * np.abs(exact_far).max()
         assert np.abs(zbase - exact_z).max() <= bound
         assert np.abs(zr - exact_z).max() <= bound
@@ -444,14 +444,14 @@ def test_one_complex_flush_is_the_two_real_ones(L):
         for route, kf in routes:                                # falls back to two real ones
             m, zbase = np.zeros(N), np.full(N, -1.0)
             fast._flush_py(one, intact, m, zbase, kf_hat, L, True, True, kf)
-            np.testing.assert_array_equal(m, -real_pair(one, kf))
-            np.testing.assert_array_equal(zbase, real_pair(imap, kf))
+            np.testing.assert_array_equal(m, -real_pair(one))
+            np.testing.assert_array_equal(zbase, real_pair(imap))
     zero, m0 = np.zeros(N), rng.random(N)
     for route, kf in routes:
         m, zbase = m0.copy(), np.full(N, -1.0)
         fast._flush_py(zero, intact, m, zbase, kf_hat, L, True, True, kf)
-        np.testing.assert_array_equal(m, m0 - real_pair(zero, kf))
-        np.testing.assert_array_equal(zbase, real_pair(intact.astype(np.float64), kf))
+        np.testing.assert_array_equal(m, m0 - real_pair(zero))
+        np.testing.assert_array_equal(zbase, real_pair(intact.astype(np.float64)))
 
 
 @pytest.mark.parametrize("L", list(range(2, 18)) + [32, 64, 65, 89, 97, 128, 129, 191, 257])
@@ -552,8 +552,9 @@ def test_the_guard_follows_the_intact_fraction():
 @pytest.mark.parametrize("gamma", [0.0, 1.0, 2.2, 3.0, 9.0])
 @pytest.mark.parametrize("L", [33, 89])
 def test_same_as_direct_default_parameters(L, gamma):
-    # L = 89 is prime: the flush's complex transforms (down the columns) take pocketfft's
-    # Bluestein path, by its cost rule (at 67, here before, no transform did).
+    # L = 89 is prime: the flush's transforms are of a prime length along both axes
+    # (Bluestein's algorithm in pocketfft, by its cost rule, as 683 is for L = 2049; at 67,
+    # here before, no transform was).
     for seed in range(2):
         th = sim.weibull_thresholds(L, 2.0, seed=seed)
         d = run_direct(kernel_table(L, gamma), th, L, False, False)
