@@ -103,15 +103,18 @@ _BOUND_SLACK = 1e-9
 # every site against the same convolution by FFTs in long double (bench/README.md, an
 # eleventh pass). By ducc0's transforms, which serve at every size since then, the largest
 # error over every site was 1.81e-15 sqrt(f) far_scale at L = 257, 1.40e-15 at 513 and
-# 2.04e-15 at 1025 (two real transforms), 2.60e-15 at 2049 (one complex transform; 2049 =
-# 3 x 683 and 4097 = 17 x 241 take Bluestein's path); at sampled sites alone about half
-# that. The bound taken is 3e-15 sqrt(f) far_scale at every size, above the largest measured
-# by 1.15 times at 2049 and 1.5 times up to 1025. (Up to L = 1025 a constant 1e-15
-# far_scale served until 2026-12-18, which the transforms were measured to exceed, by
-# 1.16e-15 far_scale at sampled sites at 1025; a constant bound large enough would recompute
-# exactly most intact sums of the last avalanche, which are small: 222,549 of them at
-# L = 2049, gamma = 2.2, with 1e-14.)
-_FFT_REL_ERR = 3e-15
+# 2.04e-15 at 1025 (two real transforms), 2.60e-15 at 2049 and 2.89e-15 at 4097 (one
+# complex transform; 2049 = 3 x 683 and 4097 = 17 x 241 take Bluestein's path); at sampled
+# sites alone about half that. The bound taken is 6e-15 sqrt(f) far_scale at every size,
+# about twice the largest measured, and recomputes no sum exactly in runs at L = 257
+# (gamma = 9), 1025 (gamma = 1, 3, 9) and 2049 (gamma = 2.2), as 3e-15 did not. (Above
+# L = 1025 the bound was 3e-15 sqrt(f) until 2026-12-18, which the largest error at any site
+# came within 1.04 times of at 4097. Up to L = 1025 a constant 1e-15 far_scale served until
+# then, which the transforms were measured to exceed, by 1.16e-15 far_scale at sampled
+# sites at 1025; a constant bound large enough would recompute exactly most intact sums of
+# the last avalanche, which are small: 222,549 of them at L = 2049, gamma = 2.2, with
+# 1e-14.)
+_FFT_REL_ERR = 6e-15
 _FFT_LARGE_L = 1025
 Z_REL_TARGET = 1e-12
 # Above this size the far kernel's table is kept as an octant (:func:`octant`), half the

@@ -543,8 +543,8 @@ def test_the_large_sizes_flush_by_one_complex_transform():
 
 def test_the_guard_follows_the_intact_fraction():
     g = fast._zguard
-    assert fast._FFT_REL_ERR == 3e-15
-    assert g(10.0, 33, 33 * 33) == pytest.approx(10.0 * 3e-15 / 1e-12)
+    assert fast._FFT_REL_ERR == 6e-15
+    assert g(10.0, 33, 33 * 33) == pytest.approx(10.0 * 6e-15 / 1e-12)
     assert g(10.0, 33, 33 * 33 // 4) == pytest.approx(g(10.0, 33, 33 * 33) / 2, rel=1e-3)
     assert g(10.0, 33, 0) == 0.0
 
