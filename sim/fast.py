@@ -192,19 +192,18 @@ def _flush_py(cgrid, intact, m, zbase, kf_hat, L, margins, sums, k_full, work=No
             ducc0.fft.c2c(z, axes=(0, 1), forward=False, inorm=2, out=z, nthreads=1)
             _unpack(z, 1.0 / s, m, zbase)
             return
-    if large or work is None or rbuf is None:   # arrays of their own (ducc0's)
-        if margins:
-            m -= convolve_far(cgrid.reshape(L, L), kf_hat, L).reshape(L * L)   # broken: +inf
-        if sums:
-            zbase[:] = convolve_far(intact.reshape(L, L).astype(np.float64), kf_hat,
-                                    L).reshape(L * L)
-        return
+    # two real convolutions, in the kept arrays where given (above _FFT_LARGE_L ``work`` is
+    # the complex transform's: ducc0 then allocates, with the same bits)
+    spec, out = (None, None) if large or work is None or rbuf is None else (work, rbuf)
     if margins:
-        convolve_far(cgrid.reshape(L, L), kf_hat, L, work, rbuf)
-        m -= rbuf.reshape(L * L)                                             # broken: +inf
+        m -= convolve_far(cgrid.reshape(L, L), kf_hat, L, spec, out).reshape(L * L)  # broken: +inf
     if sums:
-        np.copyto(rbuf, intact.reshape(L, L))
-        convolve_far(rbuf, kf_hat, L, work, zbase.reshape(L, L))
+        if out is None:
+            imap = intact.reshape(L, L).astype(np.float64)
+        else:
+            imap = out
+            np.copyto(imap, intact.reshape(L, L))
+        convolve_far(imap, kf_hat, L, spec, zbase.reshape(L, L))
 
 
 def convolve_far(a, kf_hat, L, spec=None, out=None):

@@ -552,9 +552,9 @@ def test_the_guard_follows_the_intact_fraction():
 @pytest.mark.parametrize("gamma", [0.0, 1.0, 2.2, 3.0, 9.0])
 @pytest.mark.parametrize("L", [33, 89])
 def test_same_as_direct_default_parameters(L, gamma):
-    # L = 89 is prime: the flush's transforms are of a prime length along both axes
-    # (Bluestein's algorithm in pocketfft, by its cost rule, as 683 is for L = 2049; at 67,
-    # here before, no transform was).
+    # L = 89 is prime: the flush's transforms are of a prime length along both axes, as
+    # 683 is a factor of L = 2049 (67, here before, took no Bluestein transform in
+    # pocketfft, which served then).
     for seed in range(2):
         th = sim.weibull_thresholds(L, 2.0, seed=seed)
         d = run_direct(kernel_table(L, gamma), th, L, False, False)
