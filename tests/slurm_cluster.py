@@ -141,22 +141,31 @@ class SlurmCluster:
 
     def wait_job(self, job_id, timeout, states=("COMPLETED", "FAILED", "CANCELLED",
                                                 "TIMEOUT", "NODE_FAIL", "OUT_OF_MEMORY")):
-        """Wait until the job is in a final state that no requeue follows; its fields."""
+        """Wait until the job is in a final state that no requeue follows; its fields.
+
+        A requeue is decided by the batch script after its step ends; in a time limit's
+        teardown Slurm shows TIMEOUT while the script still decides (KillWait / 2, then a
+        Python start: 2 to 5 s after, on a busy machine). Only the script requeues, so the
+        state is final once no process of the job is left, read again after that."""
         deadline = time.time() + timeout
         while True:
             info = self.job(job_id)
-            if info.get("JobState") in states and info.get("BatchFlag") != "2":
-                # A requeue is decided by the batch script after the step ends: give it a
-                # moment, then look again.
-                time.sleep(3)
+            if (info.get("JobState") in states and info.get("BatchFlag") != "2"
+                    and not self.job_processes(job_id)):
                 again = self.job(job_id)
                 if again.get("JobState") in states and again.get("Restarts") == info.get(
                         "Restarts"):
                     return again
             if time.time() > deadline:
                 raise TimeoutError(f"job {job_id} still {info.get('JobState')} after "
-                                   f"{timeout} s (restarts {info.get('Restarts')})")
+                                   f"{timeout} s (restarts {info.get('Restarts')}, "
+                                   f"processes {sorted(self.job_processes(job_id))})")
             time.sleep(1)
+
+    def job_processes(self, job_id):
+        """PIDs of the processes of job job_id on this cluster: its batch script and all it
+        started (each carries SLURM_JOB_ID; the daemons do not)."""
+        return self._ours(f"SLURM_JOB_ID={job_id}".encode())
 
     # -- internals -------------------------------------------------------------------------
     def _spawn(self, name, argv):
@@ -183,8 +192,8 @@ class SlurmCluster:
                            text=True, timeout=10)
         return p.returncode == 0 and bool(p.stdout.strip())
 
-    def _ours(self):
-        """PIDs of every process whose environment holds our SLURM_CONF."""
+    def _ours(self, also=None):
+        """PIDs of every process whose environment holds our SLURM_CONF (and ``also``)."""
         want = f"SLURM_CONF={self.conf}".encode()
         pids = set()
         for entry in os.listdir("/proc"):
@@ -192,10 +201,11 @@ class SlurmCluster:
                 continue
             try:
                 with open(f"/proc/{entry}/environ", "rb") as fh:
-                    if want in fh.read().split(b"\0"):
-                        pids.add(int(entry))
+                    env = fh.read().split(b"\0")
             except OSError:
                 continue
+            if want in env and (also is None or also in env):
+                pids.add(int(entry))
         return pids
 
     def _write_conf(self, munge_socket):
