@@ -96,8 +96,6 @@ def main_plan(args):
 
 
 def main_run(args):
-    from .signals import catch_early
-    catch_early()                   # before MPI_Init and numba: a warning may come that early
     from mpi4py import MPI
 
     from .cluster import library_name, world_mismatch
@@ -158,6 +156,11 @@ def main_verify(args):
 def main(argv=None):
     """Entry point of ``fbm-campaign`` and ``python -m campaign``; returns the exit code."""
     args = _parser().parse_args(argv)
+    if args.command == "run":
+        # Before numpy, h5py, numba and MPI_Init (seconds on a busy node): Slurm's warning
+        # may come that early (campaign/signals.py); the package itself imports nothing.
+        from .signals import catch_early
+        catch_early()
     from .format import CampaignError
     from .scheduler import EXIT_ERROR, EXIT_USAGE
     from .spec import SpecError

@@ -146,21 +146,29 @@ def test_a_stop_signal_before_the_first_task_still_says_nothing_fits(tmp_path, r
     assert p.returncode == 3 and "no pending task fits" not in p.stderr, p.stderr
 
 
-def test_the_stop_signals_are_caught_before_anything_heavy_is_imported():
-    """`python -m campaign run` imports the package before its first line: if that loaded
-    numpy, h5py or MPI (1.4 s here, 7 s and more on a busy node), a warning in that time would
-    kill the rank with exit 138, as it once did under Slurm. What runs before catch_early is
-    the package and campaign/__main__.py's own imports."""
+def test_the_stop_signals_are_caught_before_anything_heavy_is_imported(tmp_path):
+    """`fbm-campaign run` catches the stop signals before numpy, h5py, numba or MPI load
+    (1.7 s here, 7 s and more on a busy node): a warning in that time would kill the rank
+    with exit 138, as it did under Slurm. Seen from inside the call, on the path a run takes;
+    and the package's names still load, on first use."""
     code = ("import sys\n"
-            "import campaign.__main__, campaign.signals\n"
-            "print(' '.join(sorted(m for m in ('numpy', 'h5py', 'mpi4py', 'numba', 'yaml',\n"
-            "                                  'pandas', 'sim') if m in sys.modules)))\n"
-            "from campaign import run_campaign, SpecError   # loaded on first use\n"
-            "print(run_campaign.__module__, SpecError.__module__)\n")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+            "import campaign.signals as signals\n"
+            "catch = signals.catch_early\n"
+            "def spy():\n"
+            "    heavy = ('numpy', 'h5py', 'mpi4py', 'numba', 'yaml', 'pandas', 'sim')\n"
+            "    print('loaded:', *sorted(m for m in heavy if m in sys.modules))\n"
+            "    catch()\n"
+            "signals.catch_early = spy\n"
+            "from campaign.__main__ import main\n"
+            "code = main(['run', sys.argv[1]])\n"
+            "from campaign import run_campaign, SpecError\n"
+            "print(code, run_campaign.__module__, SpecError.__module__)\n")
+    missing = str(tmp_path / "missing.yaml")
+    p = subprocess.run([sys.executable, "-c", code, missing], capture_output=True, text=True,
                        timeout=120)
     assert p.returncode == 0, p.stderr
-    assert p.stdout.split("\n")[:2] == ["", "campaign.run campaign.spec"], p.stdout
+    assert p.stdout.splitlines() == ["loaded:", "2 campaign.run campaign.spec"], p.stdout
+    assert "missing.yaml" in p.stderr, p.stderr
 
 
 def test_a_stop_signal_while_starting_is_noted_and_stops_the_run_at_once():
