@@ -13,6 +13,7 @@ holds across that spread.
 import os
 import platform
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -50,7 +51,10 @@ ROOT_OK = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
 # are. Case 2, two workers: 800 tasks, 100 s, more than the 30-90 s before the first warning in
 # a 2-minute allocation (the warning may come up to 60 s early, sbatch(1): with --time=1 and a
 # lead of 30 s it came 2 s after a requeued job started, before any task could finish).
-# Case 3, one worker: 400 tasks, 100 s, more than the 83-88 s before the kill.
+# Case 3, one worker: 400 tasks, 100 s, more than the 83-88 s before the kill; slowed in the
+# first allocation only (_slow_first_allocation), as the 185 to 250 tasks left would take the
+# second 46 to 62 s of its 60: once its end of the campaign, the status table and all, ran
+# past the limit, and Slurm called the job TIMEOUT.
 SLOW = {"FBMSWEEP_INJECT": "sleep0.25:*"}
 LONG = {"signal": dict(gamma="[0.0, 1.0, 2.2, 9.0]", L="[9, 17]", realizations=100),
         "nosignal": dict(gamma="[0.0, 1.0, 2.2, 9.0]", L="[9, 17]", realizations=50)}
@@ -83,6 +87,19 @@ def cluster():
     finally:
         c.stop()
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def _slow_first_allocation(folder):
+    """A venv folder for FBMSWEEP_VENV whose bin/python is ours, with FBMSWEEP_INJECT (SLOW)
+    kept only in a job's first allocation (SLURM_RESTART_COUNT unset or 0)."""
+    os.makedirs(os.path.join(folder, "bin"))
+    python = os.path.join(folder, "bin", "python")
+    with open(python, "w") as fh:
+        fh.write("#!/bin/sh\n"
+                 '[ "${SLURM_RESTART_COUNT:-0}" = 0 ] || unset FBMSWEEP_INJECT\n'
+                 f'exec {shlex.quote(os.path.join(VENV, "bin", "python"))} "$@"\n')
+    os.chmod(python, 0o755)
+    return folder
 
 
 def _sbatch(cluster, folder, spec, *options, script=SBATCH, env=None):
@@ -124,7 +141,10 @@ def jobs(cluster, tmp_path_factory):
         dst.writelines(line for line in src if not line.startswith("#SBATCH --signal"))
     spec = write_spec(case["nosignal"], name="long", **LONG["nosignal"])
     out["nosignal"] = (_sbatch(cluster, case["nosignal"], spec, "--ntasks=2", "--time=1",
-                               script=script, env={"FBMSWEEP_LEAD": "0", **SLOW}), spec)
+                               script=script,
+                               env={"FBMSWEEP_LEAD": "0", **SLOW, "FBMSWEEP_VENV":
+                                    _slow_first_allocation(os.path.join(case["nosignal"],
+                                                                        "venv"))}), spec)
 
     # L = 513 by the direct method: about 50 s a task, more than the 30 s a 1-minute
     # allocation leaves after the lead.
