@@ -144,9 +144,9 @@ class SlurmCluster:
         """Wait until the job is in a final state that no requeue follows; its fields.
 
         A requeue is decided by the batch script after its step ends; in a time limit's
-        teardown Slurm shows TIMEOUT while the script still decides (KillWait / 2, then a
-        Python start: 2 to 5 s after, on a busy machine). Only the script requeues, so the
-        state is final once no process of the job is left, read again after that."""
+        teardown Slurm shows TIMEOUT while the script still decides (up to KillWait / 2 for
+        the launcher, then a Python start). Only the script requeues, so the state is final
+        once no process of the job is left, read again after that."""
         deadline = time.time() + timeout
         while True:
             info = self.job(job_id)
@@ -232,7 +232,9 @@ class SlurmCluster:
             "SelectTypeParameters=CR_Core",
             "MpiDefault=none",
             "JobRequeue=1",
-            "KillWait=5",
+            # Slurm's default: the batch script decides in the second half of it, with one
+            # Python start (2 s, and 3 s and more beside six other jobs: 5 s left too little).
+            "KillWait=30",
             "OverTimeLimit=0",
             "InactiveLimit=0",
             "MinJobAge=600",
