@@ -10,7 +10,8 @@ import pathlib
 import h5py
 import numpy as np
 import pytest
-from scipy.integrate import quad
+from scipy.integrate import quad, simpson
+from scipy.special import gammaln
 
 import reference
 import sim
@@ -170,6 +171,37 @@ def test_burst_distribution_against_its_definition(d):
     s = [1, 2, 3, 7, 30, 200]
     np.testing.assert_allclose(gls_burst_distribution(d, s), [_burst_by_quad(d, k) for k in s],
                                rtol=1e-6)
+
+
+def _burst_by_simpson(d, s, n_points=20001):
+    """D(s)/N by scipy's Simpson rule over every point of the library's grid, each s on its
+    own: what the library computes, without its window or its weights."""
+    if d.distribution == "weibull":
+        t = np.linspace(0.0, 1.0 / d.rho, n_points)
+        grid, weight, a = t, np.exp(-t), d.rho * t
+    else:
+        grid = np.linspace(d.low, d.critical_load(), n_points)
+        weight = d.pdf(grid)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = np.clip(grid * weight / (1.0 - d.cdf(grid)), 0.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # the exponent summed in the library's order: its terms, about s log s each, cancel,
+        # and a change of order moves its last bits by s log s ulp (1e-12 at s = 4321)
+        power = np.exp((s - 1) * np.log(s) - gammaln(s + 1) + (s - 1) * np.log(a) - s * a)
+        if s == 1:
+            power = np.exp(-a)
+        return simpson(np.nan_to_num(weight * (1.0 - a) * power), x=grid)
+
+
+@pytest.mark.parametrize("d", BURST_LAWS, ids=BURST_IDS)
+def test_burst_distribution_is_simpson_s_rule_over_the_whole_grid(d):
+    """The window near a = 1 and the weights summed once lose nothing: the same values as
+    scipy's simpson over all 20001 points, to rounding, from s = 1 to a million."""
+    s = np.array([1, 2, 3, 7, 30, 151, 1000, 4321, 20000, 40000, 10 ** 6])
+    np.testing.assert_allclose(gls_burst_distribution(d, s), [_burst_by_simpson(d, k) for k in s],
+                               rtol=1e-14, atol=0)
+    with pytest.raises(ValueError, match="n_points must be odd"):
+        gls_burst_distribution(d, [1], n_points=20000)
 
 
 @pytest.mark.parametrize("d", BURST_LAWS, ids=BURST_IDS)
