@@ -172,9 +172,10 @@ def gls_burst_distribution(disorder, sizes, n_points=20001):
     on n_points, for Weibull thresholds in t = (x/sigma0)^rho, where p dx = e^-t dt and
     a = rho t (smooth for every rho, although p(0) is infinite for rho < 1), for uniform ones
     in x on [low, x_c]. The integrand is formed in logs so that large s does not overflow, and
-    for each s only where it is within e^-60 of its largest value (a narrow window near a = 1
-    for large s: the rest, the most of the points, adds less than 1e-22 of the sum). The same
-    values as scipy's ``simpson`` over every point to within 1e-15, 5 to 10 times faster.
+    for each s summed only where a point's term is within e^-60 of the largest (a narrow
+    window near a = 1 for large s: the rest, most of the points, adds less than 1e-21 of the
+    sum). The same values as scipy's ``simpson`` over every point to within 1e-15, 5 to 10
+    times faster.
     """
     from scipy.special import gammaln
 
@@ -199,14 +200,15 @@ def gls_burst_distribution(disorder, sizes, n_points=20001):
     ok = np.isfinite(c) & np.isfinite(a)    # (the end where 1 - P(x) = 0 gives none)
     c, a = c[ok], a[ok]
     with np.errstate(divide="ignore"):
-        log_a = np.log(a)
+        log_a, log_c = np.log(a), np.log(c)     # (log 0 = -inf: a point that adds nothing)
     log_pre = (s - 1) * np.log(s) - gammaln(s + 1)
     for k, sk in enumerate(s):
         if sk == 1:
             out[k] = c @ np.exp(-a)
             continue
         arg = log_pre[k] + (sk - 1) * log_a - sk * a
-        keep = np.flatnonzero(arg > arg.max() - 60.0)
+        whole = arg + log_c                      # the log of each point's term
+        keep = np.flatnonzero(whole > whole.max() - 60.0)
         out[k] = c[keep] @ np.exp(arg[keep])
     return out
 
@@ -222,10 +224,3 @@ def _simpson_weights(x):
     c[1::2] += hsum / 6.0 * (hsum * hsum / (h0 * h1))
     c[2::2] += hsum / 6.0 * (2.0 - q)
     return c
-    log_pre = (s - 1) * np.log(s) - gammaln(s + 1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        log_a = np.log(a)
-        for k, sk in enumerate(s):
-            power = np.exp(log_pre[k] + (sk - 1) * log_a - sk * a) if sk > 1 else np.exp(-a)
-            out[k] = simpson(np.nan_to_num(weight * (1.0 - a) * power), x=grid)
-    return out

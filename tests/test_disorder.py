@@ -196,8 +196,9 @@ def _burst_by_simpson(d, s, n_points=20001):
 @pytest.mark.parametrize("d", BURST_LAWS, ids=BURST_IDS)
 def test_burst_distribution_is_simpson_s_rule_over_the_whole_grid(d):
     """The window near a = 1 and the weights summed once lose nothing: the same values as
-    scipy's simpson over all 20001 points, to rounding, from s = 1 to a million."""
-    s = np.array([1, 2, 3, 7, 30, 151, 1000, 4321, 20000, 40000, 10 ** 6])
+    scipy's simpson over all 20001 points, to rounding, from s = 1 to 5e10 (there the peak of
+    a^(s-1) e^(-s a), at a = 1 where the term is 0, is narrower than a step of the grid)."""
+    s = np.array([1, 2, 3, 7, 30, 151, 1000, 4321, 20000, 40000, 10 ** 6, 5 * 10 ** 10])
     np.testing.assert_allclose(gls_burst_distribution(d, s), [_burst_by_simpson(d, k) for k in s],
                                rtol=1e-14, atol=0)
     with pytest.raises(ValueError, match="n_points must be odd"):
