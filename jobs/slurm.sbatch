@@ -100,6 +100,14 @@ trap '' USR2
 [[ "$lead" =~ ^[0-9]+$ ]] || stop 2 "FBMSWEEP_LEAD must be whole seconds, got '$lead'"
 [[ "$max_restarts" =~ ^[0-9]+$ ]] || stop 2 "FBMSWEEP_MAX_RESTARTS must be a number, got '$max_restarts'"
 
+# The status table (a Python start and a read of the file) only where there is time for it:
+# not in the time-limit teardown, nor in the last 30 s before the limit, where it could make a
+# job that completed its campaign end TIMEOUT.
+time_for_status() {
+    [ "$signalled" = 1 ] && return 1
+    [ "$end" -eq 0 ] || [ $((end - $(date +%s))) -gt 30 ]
+}
+
 counts() {  # sets done failed pending total state from `fbm-campaign status --counts`
     local line
     line=$("$py" -m campaign status "$spec" --counts)
@@ -163,13 +171,12 @@ if [ "$state" -eq 3 ] && [ "$done" -gt "$done_before" ] && [ "$rc" -ne 2 ] && [ 
         stop 3 "incomplete ($done/$total done) after $restart restarts (FBMSWEEP_MAX_RESTARTS=$max_restarts): submit again to go on"
     fi
     say "incomplete ($done/$total done, $((done - done_before)) this time): requeueing job ${SLURM_JOB_ID:-?}"
-    # The status table only when there is time for it (not in the time-limit teardown); the
-    # requeue last: it ends this job, and this shell with it.
-    [ "$signalled" = 1 ] || "$py" -m campaign status "$spec"
+    # The requeue last: it ends this job, and this shell with it.
+    time_for_status && "$py" -m campaign status "$spec"
     scontrol requeue "${SLURM_JOB_ID:-0}" || stop 3 "scontrol requeue failed; submit again to go on"
     exit 3
 fi
-[ "$signalled" = 1 ] || "$py" -m campaign status "$spec"
+time_for_status && "$py" -m campaign status "$spec"
 case $state in
     0) stop 0 "campaign complete: $done/$total tasks done" ;;
     4) stop 4 "$failed task(s) failed and nothing else is pending; see \`fbm-campaign status $spec\`, then run --retry-failed" ;;

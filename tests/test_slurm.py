@@ -201,6 +201,8 @@ def test_small_campaign_completes_in_one_allocation(cluster, jobs):
     assert info["JobState"] == "COMPLETED" and info["ExitCode"] == "0:0", (info, text)
     assert info["Restarts"] == "0"
     assert _stops(text) == ["campaign complete: 18/18 tasks done"], text
+    # the status table, with ten minutes left (not in the last 30 s: see the killed case)
+    assert "tasks done/total per (gamma, L)" in text and "total: 18 done" in text, text
     with h5py.File(h5, "r") as f:
         assert f.attrs["last_run_ranks"] == 3
         assert set(f["tasks"]["rank"][:].tolist()) <= {1, 2}    # rank 0 manages only
