@@ -174,8 +174,7 @@ def gls_burst_distribution(disorder, sizes, n_points=20001):
     in x on [low, x_c]. The integrand is formed in logs so that large s does not overflow, and
     for each s summed only where a point's term is within e^-60 of the largest (a narrow
     window near a = 1 for large s: the rest, most of the points, adds less than 1e-21 of the
-    sum). The same values as scipy's ``simpson`` over every point to within 1e-15, 5 to 10
-    times faster.
+    sum): the same values as scipy's ``simpson`` over every point, to within 1e-15.
     """
     from scipy.special import gammaln
 
