@@ -9,7 +9,7 @@ seconds on a busy node, and Slurm's warning can come that early).
 """
 import importlib
 
-_WHERE = {"CampaignError": "format", "RunOptions": "run", "make_plan": "run",
+_WHERE = {"CampaignError": "errors", "RunOptions": "run", "make_plan": "run",
           "run_campaign": "run", "Spec": "spec", "SpecError": "spec", "load_spec": "spec",
           "parse_spec": "spec", "Task": "tasks", "task_seed": "tasks"}
 

@@ -100,7 +100,8 @@ def main_run(args):
 
     from .cluster import library_name, world_mismatch
     from .run import RunOptions, run_campaign
-    from .scheduler import EXIT_USAGE, ignore_stop_signals
+    from .errors import EXIT_USAGE
+    from .scheduler import ignore_stop_signals
     from .spec import SpecError, load_spec, parse_spec
     comm = MPI.COMM_WORLD
     wrong = world_mismatch(comm.size, library=library_name(MPI.Get_library_version()))
@@ -135,11 +136,12 @@ def main_run(args):
 
 
 def main_status(args):
-    from .report import completion, counts, status_text
-    if args.counts:
+    if args.counts:                 # light: a batch script asks it in the teardown
+        from .totals import counts
         line, code = counts(args.target)
         print(line)
         return code
+    from .report import completion, status_text
     if args.check:
         return completion(args.target)
     print(status_text(args.target))
@@ -161,8 +163,7 @@ def main(argv=None):
         # may come that early (campaign/signals.py); the package itself imports nothing.
         from .signals import catch_early
         catch_early()
-    from .format import CampaignError
-    from .scheduler import EXIT_ERROR, EXIT_USAGE
+    from .errors import EXIT_ERROR, EXIT_USAGE, CampaignError
     from .spec import SpecError
     handler = {"plan": main_plan, "run": main_run, "status": main_status,
                "verify": main_verify}[args.command]

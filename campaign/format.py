@@ -11,11 +11,8 @@ from contextlib import contextmanager
 import h5py
 import numpy as np
 
+from .errors import CampaignError
 from .store import FORMAT, FORMAT_VERSION
-
-
-class CampaignError(RuntimeError):
-    """A campaign that cannot run as asked (the message says why); nothing was written."""
 
 
 # What h5py raises when a file's metadata is damaged: a missing or unreadable object

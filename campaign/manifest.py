@@ -28,8 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .format import CampaignError, reading
-from .store import DONE, checksum, read_result, read_table
+from .errors import CampaignError
 from .trace import trace
 
 #: Runs that may end abnormally with a task in flight before the task is recorded as failed.
@@ -238,6 +237,10 @@ class Verdict:
 
 def judge(f, events, path="campaign file") -> Verdict:
     """Check every row of an open campaign file against the manifest and its checksum."""
+    # Here, not at the top: the rest of this module reads the manifest alone, and a batch
+    # script's `status --counts` imports it without h5py and numba (campaign/totals.py).
+    from .format import reading
+    from .store import DONE, checksum, read_result, read_table
     verdict = Verdict()
     last = task_events(events)
     with reading(path):

@@ -9,16 +9,15 @@ import time
 import numpy as np
 
 from .format import open_campaign_file, reading
-from .manifest import (Verdict, judge, lock_is_held, manifest_path, read_events, status_counts,
-                       task_events)
+from .manifest import Verdict, judge, lock_is_held, manifest_path, read_events, status_counts
 from .progress import format_duration, progress_path
 from .run import ASK_BYTES, ASK_CORE_HOURS, make_plan, new_cost
 from .scheduler import BUNDLE_SECONDS, bundle_size
 from .space import PER_ROW, bytes_text
-from .spec import load_spec
 from .store import TASK_DTYPE, Layout, read_table
 from .tasks import (cost_model_text, expected_cost, expected_seconds, n_tasks, spec_grid,
                     zero_apart)
+from .totals import completion_code, resolve, totals
 
 
 def file_size_estimate(spec) -> int:
@@ -110,15 +109,7 @@ def _alive(pid):
     return True
 
 
-def resolve(target):
-    """(spec or None, campaign file path) from a SPEC.yaml or a FILE.h5 argument."""
-    if target.endswith((".yaml", ".yml")):
-        spec = load_spec(target)
-        return spec, spec.output
-    return None, target
-
-
-def _counts(target):
+def counts_per_cell(target):
     """(campaign file path, {(gamma, L): {done, failed, pending}})."""
     spec, path = resolve(target)
     if spec is not None and not os.path.exists(path):
@@ -132,30 +123,6 @@ def _counts(target):
         return path, status_counts(table["gamma"], table["L"], verdict)
 
 
-def _totals(target):
-    """(done, failed, pending, total) of a SPEC's tasks (those the file does not have yet
-    included) or of a FILE's rows.
-
-    For a SPEC this reads the manifest alone, without checking a single checksum, so that it
-    takes a moment even for a campaign of many gigabytes (a batch script asks it in the seconds
-    between a time limit and the kill); a run verifies every row before it trusts it.
-    """
-    spec, path = resolve(target)
-    if spec is None:
-        _, per_cell = _counts(target)
-        done, failed, pending = (sum(c[k] for c in per_cell.values())
-                                 for k in ("done", "failed", "pending"))
-        return done, failed, pending, done + failed + pending
-    last = task_events(read_events(manifest_path(path))) if os.path.exists(path) else {}
-    kinds = [last.get(t.decode(), {}).get("event") for t in spec_grid(spec)["id"]]
-    done, failed = kinds.count("done"), kinds.count("failed")
-    return done, failed, len(kinds) - done - failed, len(kinds)
-
-
-def _completion_code(done, failed, pending, total):
-    return 3 if pending else (4 if failed else 0)
-
-
 def completion(target) -> int:
     """Exit code of `status --check`: 0 complete, 3 tasks pending, 4 tasks failed.
 
@@ -163,20 +130,13 @@ def completion(target) -> int:
     spec, _ = resolve(target)
     if spec is not None:
         plan = make_plan(spec)
-        return _completion_code(plan.done, plan.failed, len(plan.todo), plan.total)
-    return _completion_code(*_totals(target))
-
-
-def counts(target):
-    """('DONE FAILED PENDING TOTAL', the matching exit code of `status --check`), for batch
-    scripts; for a SPEC, from the manifest alone (fast, no checksums: see ``_totals``)."""
-    totals = _totals(target)
-    return " ".join(str(n) for n in totals), _completion_code(*totals)
+        return completion_code(plan.done, plan.failed, len(plan.todo), plan.total)
+    return completion_code(*totals(target))
 
 
 def status_text(target) -> str:
     """Per (gamma, L): done / failed / pending, and the ETA of a running campaign."""
-    path, counts = _counts(target)
+    path, counts = counts_per_cell(target)
     Ls = sorted({L for _, L in counts})
     gammas = sorted({g for g, _ in counts})
     lines = [f"{path}: tasks done/total per (gamma, L); 'f' counts failed tasks",

@@ -23,14 +23,14 @@ from dataclasses import dataclass
 import h5py
 import numpy as np
 
-from .format import (CampaignError, check_format_version, check_identity, check_structure,
-                     open_campaign_file, reading)
+from .errors import EXIT_FAILED_TASKS, EXIT_INCOMPLETE, EXIT_OK, EXIT_TOO_LONG, CampaignError
+from .format import (check_format_version, check_identity, check_structure, open_campaign_file,
+                     reading)
 from .manifest import (MAX_DEATHS, CampaignLock, Manifest, Verdict, deaths, judge,
                        manifest_path, read_events)
 from .progress import Progress, format_duration
 from .provenance import now_iso, versions
-from .scheduler import (EXIT_FAILED_TASKS, EXIT_INCOMPLETE, EXIT_OK, EXIT_TOO_LONG, Manager,
-                        StopFlag, ignore_stop_signals)
+from .scheduler import Manager, StopFlag, ignore_stop_signals
 from .space import (MARGIN, PER_TASK, bytes_text, free_bytes, is_no_space, no_space_message,
                     rows_bytes)
 from .store import (FORMAT, FORMAT_VERSION, TASK_DTYPE, Layout, encode_failure,

@@ -35,14 +35,6 @@ from .worker import TAG_RESULT, TAG_TASK, run_bundle
 POLL_MIN, WORKER_POLL_MAX, MANAGER_POLL_MAX = 1e-4, 5e-3, 1e-3
 MANAGER_POLL_CAP = 0.02
 
-EXIT_OK = 0            # every task of the spec is done
-EXIT_ERROR = 1         # the run itself broke
-EXIT_USAGE = 2         # bad spec or arguments; nothing was written
-EXIT_INCOMPLETE = 3    # stopped early (signal, time limit, storage): run again to resume
-EXIT_FAILED_TASKS = 4  # finished, but some tasks failed: see status, run --retry-failed
-EXIT_TOO_LONG = 5      # no pending task fits in --time-limit, so none started: needs more time
-
-
 #: The most tasks a bundle holds, however short they are.
 MAX_BUNDLE = 1000
 #: The default work in a bundle of short tasks, seconds by the cost model.

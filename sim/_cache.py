@@ -10,8 +10,9 @@ In a writable package folder the cache lives where numba puts it (``sim/__pycach
 hash in a stamp file beside it, checked under a lock so that MPI ranks starting together agree.
 Where the package folder is read-only, or ``NUMBA_CACHE_DIR`` is set, numba is pointed at a
 folder named by the hash (``~/.cache/fbmsweep/numba-HASH``, or ``$NUMBA_CACHE_DIR/numba-HASH``),
-which must happen before the kernels are compiled: this module runs first when ``sim`` is
-imported.
+which must happen before numba meets the first kernel: numba picks a function's cache folder
+when the function is decorated. So every module of ``sim`` that defines a kernel calls
+:func:`before_kernels` above its first decorator (``import sim`` alone loads no kernel).
 """
 from __future__ import annotations
 
@@ -35,6 +36,16 @@ def sources_digest() -> str:
     h.update(numba.__version__.encode())
     h.update(platform.python_version().encode())
     return h.hexdigest()
+
+
+_IN_STEP = []
+
+
+def before_kernels():
+    """:func:`keep_cache_in_step`, once a process."""
+    if not _IN_STEP:
+        keep_cache_in_step()
+        _IN_STEP.append(True)
 
 
 def keep_cache_in_step():

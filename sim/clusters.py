@@ -2,6 +2,10 @@
 import numpy as np
 from numba import njit
 
+from ._cache import before_kernels
+
+before_kernels()  # above the first decorator (sim/_cache.py)
+
 
 @njit(cache=True, nogil=True)
 def _find(parent, i):

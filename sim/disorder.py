@@ -13,8 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .libm import weibull_from_uniform
-
 #: Thresholds (and Weibull scales) must lie in [0, THRESHOLD_MAX]: loads are sums of up to
 #: N thresholds scaled by kernel ratios, and must stay far from double precision's overflow.
 THRESHOLD_MAX = 1e100
@@ -98,7 +96,9 @@ class Disorder:
     def from_uniform(self, u):
         """Thresholds from uniform numbers u in [0, 1), by inverse transform (SPEC)."""
         if self.distribution == "weibull":
-            # By the C library on every CPU (numpy's log1p and power depend on it: sim.libm).
+            # By the C library on every CPU (numpy's log1p and power depend on it: sim.libm),
+            # imported here: a spec is checked against this module without numba.
+            from .libm import weibull_from_uniform
             return weibull_from_uniform(u, self.sigma0, self.rho)
         return self.low + (self.high - self.low) * u
 

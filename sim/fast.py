@@ -83,13 +83,14 @@ from numba import njit, objmode, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload
 
+from ._cache import before_kernels
 from .libm import power
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
                       check_thresholds, distance_grid, kernel_table, new_records,
                       remove_failing, stop_if_certain, threshold_sum, trimmed)
+from .limits import AUTO_MIN_L  # noqa: F401 (sim.fast.AUTO_MIN_L, where simulate switches)
 
-# simulate(method="auto") runs the fast method from this size up (bench/bench_fast.py).
-AUTO_MIN_L = 65
+before_kernels()  # above the first decorator (sim/_cache.py)
 
 # A pending far field is bounded with the block-to-block table inflated by this much, so the
 # bound holds against the rounding of the two sums (each ~1e-16 per term).

@@ -20,8 +20,11 @@ thresholds and kernel table; those come from the C library's log1p and pow on ev
 import numpy as np
 from numba import njit
 
+from ._cache import before_kernels
 from .disorder import THRESHOLD_MAX
 from .libm import power
+
+before_kernels()  # above the first decorator (sim/_cache.py)
 
 _LANES = 8  # independent partial sums per row: ILP for the reduction, fixed order for rounding
 

@@ -22,6 +22,10 @@ import numba
 import numpy as np
 from numba import njit
 
+from ._cache import before_kernels
+
+before_kernels()  # above the first decorator (sim/_cache.py)
+
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _scalar_power(x, e):

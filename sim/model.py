@@ -12,13 +12,7 @@ from .clusters import label_clusters
 from .disorder import THRESHOLD_MAX, Disorder, DisorderError
 from . import fast
 from .kernels import kernel_table, run_direct
-
-# Smallest kernel value we let the table hold: below it r**-gamma is subnormal or zero, and
-# a fiber could find an intact sum of exactly 0.
-_K_MIN = 1e-290
-
-#: Largest L: the kernel table of L = 16385 alone is 4 GiB.
-MAX_L = 16_385
+from .limits import MAX_L, METHODS, max_gamma, resolve_method  # noqa: F401 (sim's names)
 @dataclass(frozen=True, eq=False)
 class Realization:
     """One realization of the variable-range fiber bundle, driven to global failure.
@@ -156,12 +150,6 @@ def _cached_table(L, gamma):
     return kernel_table(L, gamma)
 
 
-def max_gamma(L):
-    """The largest gamma the kernel table can hold at size L without r**-gamma underflowing
-    double precision at the largest distance sqrt(2) * (L // 2)."""
-    return -math.log(_K_MIN) / math.log(math.sqrt(2.0) * (L // 2))
-
-
 def _check_gamma(L, gamma):
     g = float(gamma)
     if not math.isfinite(g) or g < 0.0:
@@ -194,26 +182,10 @@ def _check_thresholds(L, thresholds):
     return th
 
 
-METHODS = ("auto", "direct", "fast")
-
-
 @lru_cache(maxsize=4)
 def _cached_fast(L, gamma):
     R, B, pmax = fast.default_params(L, gamma)
     return (R, B, pmax) + fast.fast_tables(L, gamma, R, B)
-
-
-def resolve_method(L, gamma, method="auto"):
-    """The algorithm :func:`simulate` runs for ``method`` at (L, gamma): "direct" or "fast".
-
-    "auto" picks the faster one as measured in ``bench/bench_fast.py``: the fast method from
-    L = ``sim.fast.AUTO_MIN_L`` up, the direct one below (where its O(N^2) is still cheap).
-    """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
-    if method == "auto":
-        return "fast" if L >= fast.AUTO_MIN_L else "direct"
-    return method
 
 
 def simulate(L, gamma, *, rho=2.0, sigma0=1.0, seed=None, thresholds=None, check=False,

@@ -77,6 +77,7 @@ def test_counts_for_batch_scripts(tmp_path):
     env = _env(FBMSWEEP_INJECT="raise:L9-g2.2-r1")
     subprocess.run(campaign_cmd("run", spec), env=env, capture_output=True, timeout=300)
     assert run_campaign_cli("status", spec, "--counts", check=4).stdout == "3 1 0 4\n"
+    assert _counts_loading(spec) == ["3 1 0 4", "4 loaded:"]
     out = str(tmp_path / "t.h5")
     assert run_campaign_cli("status", out, "--counts", check=4).stdout == "3 1 0 4\n"
     # A spec that grows the campaign: its new tasks count as pending.
@@ -85,6 +86,22 @@ def test_counts_for_batch_scripts(tmp_path):
     # The manifest of a deleted file confirms nothing.
     os.remove(out)
     assert run_campaign_cli("status", big, "--counts", check=3).stdout == "0 0 8 8\n"
+
+
+def _counts_loading(spec):
+    """What `status SPEC --counts` prints, then its exit code and the heavy modules it loaded:
+    the batch script asks it in the time-limit teardown, before KillWait's SIGKILL, so it
+    reads the spec and the manifest without h5py, numba, MPI or the kernels (0.45 s here,
+    against 1.7 s with them)."""
+    code = ("import sys\n"
+            "from campaign.__main__ import main\n"
+            "code = main(['status', sys.argv[1], '--counts'])\n"
+            "heavy = ('h5py', 'mpi4py', 'numba', 'scipy', 'pandas', 'sim.kernels', 'sim.fast')\n"
+            "print(code, 'loaded:', *sorted(m for m in heavy if m in sys.modules))\n")
+    p = subprocess.run([sys.executable, "-c", code, spec], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    return p.stdout.splitlines()
 
 
 def test_nothing_fits_the_time_limit_is_exit_5(tmp_path):
