@@ -186,7 +186,7 @@ def cost_model_text(method="auto") -> str:
         return f"direct method, {direct}"
     if method == "fast":
         return f"fast method, {fast}"
-    return f"direct method below L = {sim.fast.AUTO_MIN_L}, {direct}; fast from there, {fast}"
+    return f"direct method below L = {sim.limits.AUTO_MIN_L}, {direct}; fast from there, {fast}"
 
 
 def spec_tasks(spec) -> list[Task]:

@@ -2,13 +2,15 @@
 
 ``fbm-campaign status SPEC --counts`` reads the spec and the manifest alone, and this module
 imports neither h5py nor numba nor the simulator's kernels: a Python start and a read of the
-manifest, well inside a cluster's KillWait (jobs/slurm.sbatch decides whether to requeue from
-it in the teardown). tests/test_launch.py checks what it imports.
+manifest. jobs/slurm.sbatch decides from it in the time-limit teardown whether to requeue,
+in the half of KillWait that its wait for the launcher leaves (docs/CLUSTER.md).
+tests/test_launch.py checks what it imports.
 """
 from __future__ import annotations
 
 import os
 
+from .errors import EXIT_FAILED_TASKS, EXIT_INCOMPLETE, EXIT_OK
 from .manifest import manifest_path, read_events, task_events
 from .spec import load_spec
 from .tasks import spec_grid
@@ -45,7 +47,7 @@ def totals(target):
 
 def completion_code(done, failed, pending, total):
     """The exit code of `status --check`: 0 complete, 3 tasks pending, 4 tasks failed."""
-    return 3 if pending else (4 if failed else 0)
+    return EXIT_INCOMPLETE if pending else (EXIT_FAILED_TASKS if failed else EXIT_OK)
 
 
 def counts(target):

@@ -23,7 +23,7 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name):
-    if name in _SUBMODULES:             # sim.fast.AUTO_MIN_L without `import sim.fast`
+    if name in _SUBMODULES:             # sim.disorder.PARAMETERS without `import sim.disorder`
         return importlib.import_module(f".{name}", __name__)
     if name not in _WHERE:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -38,14 +38,15 @@ def sources_digest() -> str:
     return h.hexdigest()
 
 
-_IN_STEP = []
+_in_step = False
 
 
 def before_kernels():
     """:func:`keep_cache_in_step`, once a process."""
-    if not _IN_STEP:
+    global _in_step
+    if not _in_step:
         keep_cache_in_step()
-        _IN_STEP.append(True)
+        _in_step = True
 
 
 def keep_cache_in_step():

@@ -12,7 +12,9 @@ from .clusters import label_clusters
 from .disorder import THRESHOLD_MAX, Disorder, DisorderError
 from . import fast
 from .kernels import kernel_table, run_direct
-from .limits import MAX_L, METHODS, max_gamma, resolve_method  # noqa: F401 (sim's names)
+from .limits import MAX_L, max_gamma, resolve_method
+
+
 @dataclass(frozen=True, eq=False)
 class Realization:
     """One realization of the variable-range fiber bundle, driven to global failure.

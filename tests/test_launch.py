@@ -91,8 +91,7 @@ def test_counts_for_batch_scripts(tmp_path):
 def _counts_loading(spec):
     """What `status SPEC --counts` prints, then its exit code and the heavy modules it loaded:
     the batch script asks it in the time-limit teardown, before KillWait's SIGKILL, so it
-    reads the spec and the manifest without h5py, numba, MPI or the kernels (0.45 s here,
-    against 1.7 s with them)."""
+    reads the spec and the manifest without h5py, numba, MPI or the kernels (docs/CLUSTER.md)."""
     code = ("import sys\n"
             "from campaign.__main__ import main\n"
             "code = main(['status', sys.argv[1], '--counts'])\n"
