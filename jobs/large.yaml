@@ -8,7 +8,9 @@
 # its cost model takes the slowest gamma at each size but 0). L = 4097 is not here: a
 # realization there took 34 minutes at gamma = 2.2 on the EPYC beside another, 38 alone on a
 # slow day, and at most 3.45 GiB (bench/README.md); by the cost model's 24 minutes a row of 4
-# realizations at 13 gammas but 0 is about 21 core-hours.
+# realizations at 13 gammas but 0 is about 21 core-hours. Sizes 2^k run faster than 2^k + 1
+# (2049 = 3 x 683 and 4097 = 17 x 241 make the transforms 3 times dearer): 1.15 times at
+# 1024, 1.2 to 1.6 at 2048 on a noisy day (bench/README.md, "The lattice's size").
 #
 #   sbatch jobs/slurm.sbatch jobs/large.yaml
 name: large
