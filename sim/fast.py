@@ -88,7 +88,6 @@ from .libm import power
 from .kernels import (_LANES, _intact_sum, _intact_sum_compensated, _transfer,
                       check_thresholds, distance_grid, kernel_table, new_records,
                       remove_failing, stop_if_certain, threshold_sum, trimmed)
-from .limits import AUTO_MIN_L  # noqa: F401 (sim.fast.AUTO_MIN_L, where simulate switches)
 
 before_kernels()  # above the first decorator (sim/_cache.py)
 

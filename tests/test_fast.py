@@ -606,7 +606,7 @@ def test_ties_fail_in_the_same_step():
 
 def test_method_choice():
     assert sim.resolve_method(17, 2.2) == "direct"
-    assert sim.resolve_method(fast.AUTO_MIN_L, 2.2) == "fast"
+    assert sim.resolve_method(sim.limits.AUTO_MIN_L, 2.2) == "fast"
     assert sim.resolve_method(17, 2.2, "fast") == "fast"
     assert sim.simulate(9, 2.2, seed=1).method == "direct"
     with pytest.raises(ValueError, match="method must be one of"):
