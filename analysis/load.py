@@ -1,7 +1,6 @@
 """Reading campaign files (plain h5py, never MPI) into pandas and numpy."""
 from __future__ import annotations
 
-import h5py
 import numpy as np
 import pandas as pd
 

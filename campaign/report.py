@@ -93,7 +93,8 @@ def _running_eta(output):
         return (f"not running (the run, pid {state.get('pid')} on this host, has died "
                 f"{format_duration(age)} ago with {done}/{total} done)")
     if age > 120 and held is not True:
-        return f"not running (a run on {state['host']} stopped reporting {format_duration(age)} ago)"
+        return (f"not running (a run on {state['host']} stopped reporting "
+                f"{format_duration(age)} ago)")
     return (f"running on {state['host']} (pid {state['pid']}): {done}/"
             f"{total} done, {state['tasks_per_minute']:.1f} tasks/min, ETA "
             f"{format_duration(state['eta_seconds'])} (updated {age:.0f} s ago)")

@@ -344,13 +344,14 @@ def _run(spec, comm, options, deadline, stream, stop):
     comm.Barrier()
 
     if rank != 0:
-        write = sync = None
         if store == "parallel":
             def write(items):
                 write_results(datasets, items)
 
             def sync():
                 sync_to_disk(spec.output)       # durable before the manager confirms them
+        else:
+            write = sync = None
         worker_loop(comm, spec, layout, write, sync)
         code = None
     else:

@@ -404,8 +404,9 @@ class Manager:
         ids = [row["id"].decode() for _, row in bundle["tasks"]]
         self.hung.extend(ids)
         self._queued += sum(self._cost(k) for k in bundle["positions"])
+        shown = ", ".join(ids[:3]) + (", ..." if len(ids) > 3 else "")
         self.progress.message(
-            f"a bundle of {len(ids)} task(s) ({', '.join(ids[:3])}{', ...' if len(ids) > 3 else ''}) "
+            f"a bundle of {len(ids)} task(s) ({shown}) "
             f"ran past its limit of {bundle['limit']:.0f} s; giving it up and running its "
             "tasks again, isolated")
         self.suspects.extend(bundle["positions"])

@@ -9,7 +9,7 @@ from functools import lru_cache
 import numpy as np
 
 from .clusters import label_clusters
-from .disorder import THRESHOLD_MAX, Disorder, DisorderError
+from .disorder import THRESHOLD_MAX, Disorder
 from . import fast
 from .kernels import kernel_table, run_direct
 from .limits import MAX_L, max_gamma, resolve_method

@@ -2,7 +2,6 @@
 a planted parabola per L whose vertex, height and width follow chosen laws in L; gamma*(L)
 points on an exact power law; Hemmer-Hansen counts drawn from the law itself; and the
 `crossover` command over several files, one per distribution."""
-import math
 import re
 import subprocess
 import sys
@@ -13,7 +12,6 @@ import pytest
 
 import analysis
 import sim
-import synthetic
 from analysis.crossover import (FIXED_INV_NU, PeakShape, fit_gamma_inf, gls_bursts,
                                 peak_shapes, power_of_L)
 from analysis.load import load_realizations

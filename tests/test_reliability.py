@@ -5,8 +5,6 @@ uninterrupted run's (docs/RELIABILITY.md has one row per case)."""
 import hashlib
 import os
 import pathlib
-import shutil
-import signal
 import subprocess
 import sys
 import time
