@@ -119,12 +119,13 @@ def test_nothing_fits_the_time_limit_is_exit_5(tmp_path):
 
 def test_the_time_limit_knows_gamma_0_is_cheap(tmp_path):
     """At L = 1025 a task is estimated at 18.1 s, but at gamma = 0 (its own path) at well under
-    a second: a 17 s limit runs that one, and leaves the other, instead of exit 5. Its kernels
-    are compiled into numba's cache first (on a small lattice: the same machine code), so that
-    the limit holds the run and not a cold compilation on a slow machine."""
-    subprocess.run([sys.executable, "-c", "import sim; sim.simulate(65, 0.0, seed=1, "
-                    "method='fast')"], check=True, timeout=600)
+    a second: a 17 s limit runs that one, and leaves the other, instead of exit 5. The run's
+    own warm-up (campaign.worker.warm_up) fills numba's cache first, so that the limit holds
+    the run and not a cold compilation on a slow machine."""
     spec = write_spec(str(tmp_path), gamma="[0.0, 2.2]", L="[1025]", realizations=1, maps=0)
+    subprocess.run([sys.executable, "-c", "import sys; from campaign.spec import load_spec; "
+                    "from campaign.worker import warm_up; warm_up(load_spec(sys.argv[1]))",
+                    spec], check=True, timeout=600)
     plan = run_campaign_cli("plan", spec, check=0).stdout
     assert re.search(r"L = 1025:      1 tasks x   18\.\d+ s = .* a bundle\n", plan), plan
     assert re.search(r"L = 1025:      1 tasks x    0\.\d+ s = .* a bundle \(gamma = 0\)",
